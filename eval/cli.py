@@ -1,0 +1,127 @@
+"""The `batchnav` command line: eval, sweep, compare, bench, export, plot.
+
+Bad input (unknown names or keys, values out of range, unusable paths) is
+reported as one line naming the field, with exit status 2, before anything
+compiles.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from mjx_env.struct import ConfigError
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+  def error(self, message):  # one line, exit 2
+    sys.stderr.write(f"batchnav: error: {message}\n")
+    raise SystemExit(EXIT_USAGE)
+
+
+def _common(p, scenario=True, policy=True):
+  if scenario:
+    p.add_argument("--scenario", default="clutter", help="scenario name (default clutter)")
+  if policy:
+    p.add_argument("--policy", default="state_machine", help="controller name (default state_machine)")
+  p.add_argument("--robot", default=None, help="robot preset (default turtlebot3_burger)")
+  p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                 help="override a scenario./env./policy. field (repeatable)")
+  p.add_argument("--seed", type=int, default=0)
+
+
+def _parser() -> argparse.ArgumentParser:
+  ap = _Parser(prog="batchnav", description=__doc__.splitlines()[0])
+  sub = ap.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+
+  p = sub.add_parser("eval", help="evaluate one controller on one scenario")
+  _common(p)
+  p.add_argument("--num-episodes", type=int, default=200)
+  p.add_argument("--batch-size", type=int, default=None, help="worlds per compiled batch (default: all, up to 4096)")
+  p.add_argument("--out", default="results/eval", help="results directory")
+  p.add_argument("--no-plots", action="store_true", help="skip trajectory plots and the GIF")
+  p.add_argument("--quiet", action="store_true")
+
+  p = sub.add_parser("export", help="write one episode's world as MJCF, with its initial scan")
+  _common(p, policy=False)
+  p.add_argument("--episode", type=int, default=0)
+  p.add_argument("--out", default="results/export")
+
+  p = sub.add_parser("plot", help="(re)draw the plots of a results directory")
+  p.add_argument("dir")
+  p.add_argument("--episodes", type=int, default=12, help="trajectories to draw")
+  return ap
+
+
+def _cmd_eval(a) -> int:
+  from eval import evaluation, metrics, results
+  from eval import config as config_lib
+  spec = config_lib.resolve(a.scenario, a.policy, a.robot, a.sets)
+  if a.num_episodes < 1:
+    raise ConfigError(f"--num-episodes={a.num_episodes}: must be >= 1")
+  if a.batch_size is not None and a.batch_size < 1:
+    raise ConfigError(f"--batch-size={a.batch_size}: must be >= 1")
+  out = results.prepare_out_dir(a.out)
+  if not a.quiet:
+    print(f"batchnav eval: {spec.policy} on {spec.scenario} ({spec.robot}), "
+          f"{a.num_episodes} episodes, seed {a.seed}", file=sys.stderr)
+  t0 = time.perf_counter()
+  r = evaluation.evaluate(spec=spec, num_episodes=a.num_episodes, seed=a.seed,
+                          batch_size=a.batch_size, progress=not a.quiet)
+  results.write_parquet(os.path.join(out, "episodes.parquet"), r.episodes)
+  results.write_json(os.path.join(out, "summary.json"), r.summary)
+  t = r.summary["timing"]
+  print(f"{spec.policy} on {spec.scenario} ({spec.robot}), N = {a.num_episodes}, seed {a.seed}")
+  print(metrics.format_table(r.summary))
+  print(f"\n{a.num_episodes} episodes in {t['wall_s']:.1f} s (first batch incl. compile "
+        f"{t['first_batch_s']:.1f} s): {t['episodes_per_s']:.2f} episodes/s, "
+        f"{t['control_steps_per_s']:.0f} control steps/s on {r.summary['versions']['device']}")
+  from eval import plotting
+  paths = plotting.plot_results(out, r.summary, r.episodes, trajectories=not a.no_plots)
+  print(f"results: {out}/summary.json, {out}/episodes.parquet" +
+        "".join(f", {os.path.relpath(p, out)}" for p in paths))
+  del t0
+  return 0
+
+
+def _cmd_export(a) -> int:
+  from eval import config as config_lib
+  from eval import export, results
+  spec = config_lib.resolve(a.scenario, "state_machine", a.robot, a.sets)
+  if a.episode < 0:
+    raise ConfigError(f"--episode={a.episode}: must be >= 0")
+  out = results.prepare_out_dir(a.out)
+  w, s = export.export(spec, a.seed, a.episode, out)
+  print(f"wrote {w} and {s}")
+  return 0
+
+
+def _cmd_plot(a) -> int:
+  from eval import plotting, results
+  path = os.path.join(a.dir, "summary.json")
+  if not os.path.isfile(path):
+    raise ConfigError(f"plot {a.dir}: no summary.json there")
+  summary = results.read_json(path)
+  episodes = results.read_parquet(os.path.join(a.dir, "episodes.parquet"))
+  for p in plotting.plot_results(a.dir, summary, episodes, trajectories=True, num=a.episodes):
+    print(f"wrote {p}")
+  return 0
+
+
+COMMANDS = {"eval": _cmd_eval, "export": _cmd_export, "plot": _cmd_plot}
+
+
+def main(argv=None) -> int:
+  a = _parser().parse_args(argv)
+  try:
+    return COMMANDS[a.cmd](a)
+  except ConfigError as e:
+    sys.stderr.write(f"batchnav: error: {e}\n")
+    return EXIT_USAGE
+
+
+if __name__ == "__main__":
+  raise SystemExit(main())

@@ -1,0 +1,82 @@
+"""Per-episode records -> the summary's rates and means with intervals.
+
+Every launched episode has exactly one outcome, so the counts add up to N.
+Episodes that ended in numerical_failure carry no valid measurement: they are
+reported as such and left out of the other outcomes' denominators (the
+summary's `valid_episodes`), and out of every mean.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from eval import statistics
+from mjx_env.env import NUMERICAL_FAILURE, OUTCOMES, SUCCESS
+
+MEAN_METRICS = {
+    # name: (column, which episodes)
+    "time_to_goal_s": ("time_to_goal_s", "success"),
+    "path_length_m": ("path_length_m", "valid"),
+    "min_clearance_m": ("min_clearance_m", "valid"),
+    "collisions": ("collisions", "valid"),
+    "dithering_per_min": ("dithering_per_min", "valid"),
+    "duration_s": ("duration_s", "valid"),
+}
+
+
+def outcome_counts(outcome: np.ndarray) -> dict[str, int]:
+  counts = np.bincount(np.asarray(outcome), minlength=len(OUTCOMES))
+  if counts.size != len(OUTCOMES) or (np.asarray(outcome) < 0).any():
+    raise ValueError("an episode has no outcome (still running?)")
+  return {name: int(c) for name, c in zip(OUTCOMES, counts)}
+
+
+def summarize(rec: dict, seed: int, bootstrap: int = 2000) -> dict:
+  outcome = np.asarray(rec["outcome"])
+  n = int(outcome.size)
+  counts = outcome_counts(outcome)
+  assert sum(counts.values()) == n
+  valid = outcome != NUMERICAL_FAILURE
+  n_valid = int(valid.sum())
+  outcomes = {}
+  for name, k in counts.items():
+    denom = n if name == "numerical_failure" else n_valid
+    outcomes[name] = {**statistics.rate_summary(k, denom), "denominator": denom}
+  masks = {"valid": valid, "success": outcome == SUCCESS}
+  metrics = {}
+  for j, (name, (col, which)) in enumerate(MEAN_METRICS.items()):
+    vals = np.asarray(rec[col], np.float64)[masks[which]]
+    b = statistics.bootstrap_mean_ci(vals, seed=seed * 1000 + j, num_resamples=bootstrap)
+    metrics[name] = {"mean": b["mean"], "ci95": b["ci95"], "n": b["n"], "over": which}
+  out = {"num_episodes": n, "valid_episodes": n_valid, "outcomes": outcomes, "metrics": metrics,
+         "denominators": "numerical_failure over all episodes; other outcomes and all means over "
+                         "valid (finite) episodes; time_to_goal_s over successes"}
+  trap = np.asarray(rec.get("has_trap", np.zeros(n, bool)), bool) & valid
+  if trap.any():
+    esc = np.asarray(rec["escaped"], bool) & trap
+    out["escape"] = {**statistics.rate_summary(int(esc.sum()), int(trap.sum())),
+                     "denominator": int(trap.sum())}
+    et = np.asarray(rec["escape_time_s"], np.float64)[esc]
+    b = statistics.bootstrap_mean_ci(et, seed=seed * 1000 + 99, num_resamples=bootstrap)
+    out["metrics"]["escape_time_s"] = {"mean": b["mean"], "ci95": b["ci95"], "n": b["n"],
+                                       "over": "escaped"}
+  return out
+
+
+def format_table(summary: dict) -> str:
+  lines = [f"{'outcome':<18} {'count':>6} {'rate':>7}  95% interval"]
+  for name, o in summary["outcomes"].items():
+    rate = "-" if o["rate"] is None else f"{o['rate']:.3f}"
+    lines.append(f"{name:<18} {o['count']:>6} {rate:>7}  [{o['ci95'][0]:.3f}, {o['ci95'][1]:.3f}]")
+  if "escape" in summary:
+    e = summary["escape"]
+    rate = "-" if e["rate"] is None else f"{e['rate']:.3f}"
+    lines.append(f"{'escaped (trap)':<18} {e['count']:>6} {rate:>7}  [{e['ci95'][0]:.3f}, {e['ci95'][1]:.3f}]")
+  lines.append("")
+  lines.append(f"{'metric':<18} {'mean':>8}  {'95% interval':<20} {'n':>5}")
+  for name, m in summary["metrics"].items():
+    if m["mean"] is None:
+      lines.append(f"{name:<18} {'-':>8}  {'-':<20} {m['n']:>5}")
+    else:
+      ci = f"[{m['ci95'][0]:.3f}, {m['ci95'][1]:.3f}]"
+      lines.append(f"{name:<18} {m['mean']:>8.3f}  {ci:<20} {m['n']:>5}")
+  return "\n".join(lines)

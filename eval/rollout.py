@@ -1,0 +1,138 @@
+"""Batched episode rollouts: reset, then (policy act -> env step) under jit.
+
+Each episode's key is fold_in(PRNGKey(seed), episode_index), so an episode's
+world, noise and outcome do not depend on the batch it runs in. The batch
+advances in chunks of control steps inside a while_loop that stops once every
+episode is done (each episode ends by its time limit at the latest), so a
+batch of short episodes does not pay for the longest possible one. Per-episode
+results come from the environment's running Episode record; no trajectory is
+stored unless asked for (`trajectories`).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_env import NavEnv, SUCCESS
+from mjx_env.env import Episode
+
+CHUNK = 10  # control steps per while_loop iteration
+
+
+def episode_keys(seed: int, episodes) -> jax.Array:
+  """Per-episode PRNG keys. Shape: (n, 2) uint32 (raw keys)."""
+  base = jax.random.PRNGKey(seed)
+  return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(episodes, jnp.uint32))
+
+
+def _record(ep: Episode, world) -> dict:
+  success = ep.outcome == SUCCESS
+  minutes = jnp.maximum(ep.end_time, 1e-9) / 60.0
+  return dict(
+      outcome=ep.outcome,
+      time_to_goal_s=jnp.where(success, ep.success_time, jnp.nan),
+      reached_goal_s=ep.success_time,
+      path_length_m=ep.path_length,
+      min_clearance_m=ep.min_clearance,
+      collisions=ep.collisions,
+      first_collision_s=ep.first_collision_time,
+      dithering_per_min=ep.w_sign_flips.astype(jnp.float32) / minutes,
+      w_sign_flips=ep.w_sign_flips,
+      duration_s=ep.end_time,
+      escaped=ep.escaped,
+      escape_time_s=ep.escape_time,
+      has_trap=world.trap_valid,
+      start_x=world.start[0], start_y=world.start[1], start_yaw=world.start[2],
+      goal_x=world.goal[0], goal_y=world.goal[1],
+      num_obstacles=(jnp.sum(world.box_valid) + jnp.sum(world.pillar_valid)).astype(jnp.int32),
+  )
+
+
+def episode_fn(env: NavEnv, policy):
+  """(params, key) -> (state, memory) initial pair, and the one-step function."""
+  def init(params, key, scenario_config=None, config=None):
+    return env.reset(key, scenario_config, config), policy.init(params)
+
+  def step(params, state, memory, config=None):
+    tw, mem_n = policy.act(params, memory, state.pipeline_state.observation)
+    return env.step(state, tw, config), mem_n
+
+  return init, step
+
+
+def make_runner(env: NavEnv, policy, chunk: int = CHUNK):
+  """Returns run(params, keys) -> dict of (n,) arrays, jitted.
+
+  params is one parameter pytree (unbatched); keys (n, 2). See `make_grid_runner`
+  for many parameter sets on the same worlds."""
+  return jax.jit(_batched(env, policy, chunk))
+
+
+def _batched(env, policy, chunk, scenario_axis=False):
+  init, step = episode_fn(env, policy)
+  max_iters = -(-env.config.num_control_steps // chunk) + 1
+
+  def run(params, keys, scenario_config=None, config=None):
+    state, mem = jax.vmap(init, in_axes=(None, 0, None, None))(params, keys, scenario_config, config)
+    bstep = jax.vmap(step, in_axes=(None, 0, 0, None))
+
+    def chunk_body(carry):
+      i, state, mem = carry
+      def one(c, _):
+        s, m = c
+        return bstep(params, s, m, config), None
+      (state, mem), _ = jax.lax.scan(one, (state, mem), None, length=chunk)
+      return i + 1, state, mem
+
+    def cond(carry):
+      i, state, _ = carry
+      return (i < max_iters) & ~jnp.all(state.pipeline_state.episode.done)
+
+    _, state, mem = jax.lax.while_loop(cond, chunk_body, (0, state, mem))
+    sim = state.pipeline_state
+    return jax.vmap(_record)(sim.episode, sim.world)
+
+  return run
+
+
+def make_grid_runner(env: NavEnv, policy, chunk: int = CHUNK):
+  """run(params_b, keys, scenario_b, config_b) -> dict of (cells, n) arrays.
+
+  The three pytrees carry a leading cell axis (every leaf batched; build them
+  with jax.tree.map over cells). Every cell runs on the same keys, so on the
+  same worlds wherever the scenario config is shared: common random numbers."""
+  run = _batched(env, policy, chunk)
+  return jax.jit(jax.vmap(run, in_axes=(0, None, 0, 0)))
+
+
+def trajectories(env: NavEnv, policy, params, keys):
+  """Full trajectories for plotting. Returns numpy dict with pose (n, T+1, 3),
+  twist (n, T+1, 2), done (n, T+1), ranges (n, T+1, R), and the worlds."""
+  init, step = episode_fn(env, policy)
+  T = env.config.num_control_steps
+
+  @jax.jit
+  def run(keys):
+    state, mem = jax.vmap(init, in_axes=(None, 0))(params, keys)
+    bstep = jax.vmap(step, in_axes=(None, 0, 0))
+
+    def snap(s):
+      sim = s.pipeline_state
+      return dict(pose=sim.physics.qpos[..., :3], twist=sim.twist, done=sim.episode.done,
+                  ranges=sim.observation.scan.ranges)
+
+    def body(c, _):
+      s, m = c
+      s, m = bstep(params, s, m)
+      return (s, m), snap(s)
+
+    first = snap(state)
+    (state, _), traj = jax.lax.scan(body, (state, mem), None, length=T)
+    traj = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b], 0), first, traj)
+    traj = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), traj)
+    sim = state.pipeline_state
+    return traj, jax.vmap(_record)(sim.episode, sim.world), sim.world
+
+  traj, rec, worlds = run(keys)
+  return jax.tree.map(np.asarray, dict(traj=traj, record=rec, world=worlds))

@@ -1,0 +1,18 @@
+"""batchnav environments: worlds, robots, sensors and MJX stepping."""
+import contextlib as _contextlib
+import io as _io
+
+# mujoco.mjx prints a note when the optional warp backend is absent; keep the
+# CLI's output clean.
+with _contextlib.redirect_stdout(_io.StringIO()):
+  from mujoco import mjx as _mjx  # noqa: F401
+
+from mjx_env.env import (  # noqa: E402
+    COLLISION, NUMERICAL_FAILURE, OUTCOMES, RUNNING, STUCK, SUCCESS, TIMEOUT,
+    EnvConfig, Episode, NavEnv, Observation, SimState, make)
+from mjx_env.struct import ConfigError  # noqa: E402
+from mjx_env.world import World  # noqa: E402
+
+__all__ = ["make", "NavEnv", "EnvConfig", "Observation", "Episode", "SimState", "World",
+           "OUTCOMES", "ConfigError", "NUMERICAL_FAILURE", "COLLISION", "SUCCESS", "STUCK",
+           "TIMEOUT", "RUNNING"]

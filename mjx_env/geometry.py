@@ -1,0 +1,100 @@
+"""Exact 2D / 2.5D primitives in plain JAX: rays against oriented boxes and
+circles, signed distances from a point to boxes and circles.
+
+Obstacles are floor-standing prisms: an oriented box or a vertical cylinder
+(a "pillar") from z = 0 up to its height. A horizontal ray at height z sees an
+obstacle iff z < height. Everything is vectorised over rays (R) and obstacles
+(K) as dense (R, K) arrays, which is what a GPU wants.
+
+Misses are +inf, never NaN: rays exactly along a box face or tangent to a
+circle are handled by explicit branches (see tests/test_geometry.py).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+INF = jnp.inf
+_EPS = 1e-12
+
+
+def rot2(yaw: jax.Array) -> jax.Array:
+  """Rotation matrices. Shape: (..., 2, 2)."""
+  c, s = jnp.cos(yaw), jnp.sin(yaw)
+  return jnp.stack([jnp.stack([c, -s], -1), jnp.stack([s, c], -1)], -2)
+
+
+def to_local(p: jax.Array, center: jax.Array, yaw: jax.Array) -> jax.Array:
+  """Points p (..., 2) into the frames of K boxes: (..., K, 2)."""
+  d = p[..., None, :] - center
+  c, s = jnp.cos(yaw), jnp.sin(yaw)
+  return jnp.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+
+
+def ray_boxes(origin: jax.Array, dirs: jax.Array, center: jax.Array,
+              half: jax.Array, yaw: jax.Array) -> jax.Array:
+  """Distance along unit rays to oriented boxes (slab method).
+
+  Args:
+    origin: ray origin (2,).
+    dirs: unit directions (R, 2).
+    center, half, yaw: boxes, (K, 2), (K, 2), (K,).
+  Returns:
+    (R, K) distance >= 0 to the first surface crossing, +inf on a miss. From
+    inside a box the exit distance is returned (as MuJoCo's mj_ray does).
+  """
+  o = to_local(origin, center, yaw)                       # (K, 2)
+  c, s = jnp.cos(yaw), jnp.sin(yaw)
+  dx = dirs[:, None, 0] * c + dirs[:, None, 1] * s        # (R, K)
+  dy = -dirs[:, None, 0] * s + dirs[:, None, 1] * c
+  d = jnp.stack([dx, dy], -1)                             # (R, K, 2)
+  small = jnp.abs(d) < _EPS
+  inside_slab = jnp.abs(o) <= half                        # (K, 2)
+  safe = jnp.where(small, 1.0, d)
+  t1 = (-half - o) / safe
+  t2 = (half - o) / safe
+  lo = jnp.where(small, jnp.where(inside_slab, -INF, INF), jnp.minimum(t1, t2))
+  hi = jnp.where(small, jnp.where(inside_slab, INF, -INF), jnp.maximum(t1, t2))
+  tmin = jnp.max(lo, -1)
+  tmax = jnp.min(hi, -1)
+  hit = (tmax >= tmin) & (tmax >= 0.0)
+  t = jnp.where(tmin >= 0.0, tmin, tmax)
+  return jnp.where(hit, t, INF)
+
+
+def ray_circles(origin: jax.Array, dirs: jax.Array, center: jax.Array,
+                radius: jax.Array) -> jax.Array:
+  """Distance along unit rays (R, 2) from origin (2,) to circles (K, 2), (K,).
+
+  Uses the perpendicular offset |cross(oc, d)| rather than b^2 - c, which in
+  float32 loses millimetres to cancellation at a few metres' range.
+  Returns (R, K), +inf on a miss; from inside a circle, the exit distance.
+  """
+  oc = origin - center                                    # (K, 2)
+  b = dirs @ oc.T                                         # (R, K) = d . oc
+  cr = dirs[:, None, 0] * oc[None, :, 1] - dirs[:, None, 1] * oc[None, :, 0]
+  disc = radius**2 - cr**2
+  sq = jnp.sqrt(jnp.maximum(disc, 0.0))
+  t_near = -b - sq
+  t_far = -b + sq
+  t = jnp.where(t_near >= 0.0, t_near, t_far)
+  return jnp.where((disc >= 0.0) & (t >= 0.0), t, INF)
+
+
+def dist_boxes(p: jax.Array, center: jax.Array, half: jax.Array,
+               yaw: jax.Array) -> jax.Array:
+  """Signed distance from p (2,) to K oriented boxes: (K,), < 0 inside."""
+  q = jnp.abs(to_local(p, center, yaw)) - half
+  outside = jnp.linalg.norm(jnp.maximum(q, 0.0), axis=-1)
+  inside = jnp.minimum(jnp.max(q, -1), 0.0)
+  return outside + inside
+
+
+def dist_circles(p: jax.Array, center: jax.Array, radius: jax.Array) -> jax.Array:
+  """Signed distance from p (2,) to K circles: (K,), < 0 inside."""
+  return jnp.linalg.norm(p - center, axis=-1) - radius
+
+
+def wrap_angle(a: jax.Array) -> jax.Array:
+  """Angle to (-pi, pi]."""
+  return jnp.pi - jnp.mod(jnp.pi - a, 2 * jnp.pi)

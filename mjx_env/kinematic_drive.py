@@ -1,0 +1,104 @@
+"""Kinematic differential drive in MJX.
+
+The base has three joints (slide x, slide y, hinge yaw). Each physics step a
+deadbeat velocity servo applies the generalised force that, absent contact,
+makes the next velocity exactly the commanded twist
+
+    qvel' = (v cos(th + w dt / 2), v sin(th + w dt / 2), w),
+
+the midpoint heading making the semi-implicit Euler position update the exact
+chord of the unicycle arc x' = v cos th, y' = v sin th, th' = w. The force is
+clipped to `force_factor` times what free motion ever needs, so at an obstacle
+MJX's contact constraint stops the body against a bounded push, and the robot
+slides along walls (contacts are frictionless).
+
+The twist itself is limited first (|v| <= v_max, |w| <= w_max) and then
+slewed by at most a_max dt, alpha_max dt per step.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from mujoco import mjx
+
+from mjx_env import mjcf
+from mjx_env.robots import RobotSpec
+from mjx_env.world import World, box_pos_at
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class KinematicDrive:
+  """Holds the compiled shared model; pure functions of (world, data)."""
+  robot: RobotSpec
+  num_boxes: int
+  num_pillars: int
+  dt: float
+  force_factor: float = 4.0
+
+  def __post_init__(self):
+    mj = mjcf.simulation_model(self.robot, self.num_boxes, self.num_pillars, self.dt)
+    box_g, pil_g = mjcf.slot_geom_ids(mj, self.num_boxes, self.num_pillars)
+    box_m, pil_m = mjcf.slot_mocap_ids(mj, self.num_boxes, self.num_pillars)
+    object.__setattr__(self, "mj_model", mj)
+    object.__setattr__(self, "model", mjx.put_model(mj))
+    object.__setattr__(self, "_ids", (box_g, pil_g, box_m, pil_m))
+    r = self.robot
+    mass = jnp.array([r.mass, r.mass, r.yaw_inertia], jnp.float32)
+    fmax = self.force_factor * mass * jnp.array(
+        [r.a_max + r.v_max * r.w_max, r.a_max + r.v_max * r.w_max, r.alpha_max], jnp.float32)
+    object.__setattr__(self, "_mass", mass)
+    object.__setattr__(self, "_fmax", fmax)
+
+  def world_model(self, world: World) -> mjx.Model:
+    """The shared model with this world's obstacle sizes (vmap-friendly)."""
+    box_g, pil_g, _, _ = self._ids
+    size = self.model.geom_size
+    h = jnp.full((self.num_boxes, 1), mjcf.PROXY_HALF_HEIGHT, jnp.float32)
+    size = size.at[box_g].set(jnp.concatenate([world.box_half, h], -1))
+    pil = jnp.stack([world.pillar_radius, jnp.full_like(world.pillar_radius, mjcf.PROXY_HALF_HEIGHT),
+                     jnp.zeros_like(world.pillar_radius)], -1)
+    size = size.at[pil_g].set(pil)
+    return self.model.replace(geom_size=size)
+
+  def _mocap(self, world: World, t, mocap_pos):
+    _, _, box_m, pil_m = self._ids
+    z = jnp.full((self.num_boxes, 1), mjcf.PROXY_Z, jnp.float32)
+    mocap_pos = mocap_pos.at[box_m].set(jnp.concatenate([box_pos_at(world, t), z], -1))
+    zp = jnp.full((self.num_pillars, 1), mjcf.PROXY_Z, jnp.float32)
+    return mocap_pos.at[pil_m].set(jnp.concatenate([world.pillar_pos, zp], -1))
+
+  def init(self, world: World) -> mjx.Data:
+    _, _, box_m, _ = self._ids
+    d = mjx.make_data(self.model)
+    half = world.box_yaw / 2
+    quat = jnp.stack([jnp.cos(half), jnp.zeros_like(half), jnp.zeros_like(half), jnp.sin(half)], -1)
+    d = d.replace(qpos=world.start.astype(jnp.float32),
+                  mocap_pos=self._mocap(world, 0.0, d.mocap_pos),
+                  mocap_quat=d.mocap_quat.at[box_m].set(quat))
+    return mjx.forward(self.world_model(world), d)
+
+  def pose(self, d: mjx.Data) -> jax.Array:
+    """(x, y, yaw) now: read from qpos, which is current after a step."""
+    return d.qpos[:3]
+
+  def step(self, world: World, d: mjx.Data, twist: jax.Array, t_next: jax.Array) -> mjx.Data:
+    """One physics step under the (already limited) twist (v, w)."""
+    v, w = twist[0], twist[1]
+    th = d.qpos[2] + 0.5 * w * self.dt
+    target = jnp.stack([v * jnp.cos(th), v * jnp.sin(th), w])
+    f = jnp.clip(self._mass * (target - d.qvel[:3]) / self.dt, -self._fmax, self._fmax)
+    d = d.replace(qfrc_applied=d.qfrc_applied.at[:3].set(f),
+                  mocap_pos=self._mocap(world, t_next, d.mocap_pos))
+    return mjx.step(self.world_model(world), d)
+
+
+def limit_twist(robot: RobotSpec, cmd: jax.Array, prev: jax.Array, dt: float) -> jax.Array:
+  """Velocity limits, then acceleration limits relative to the previous twist."""
+  v = jnp.clip(cmd[0], -robot.v_max, robot.v_max)
+  w = jnp.clip(cmd[1], -robot.w_max, robot.w_max)
+  v = prev[0] + jnp.clip(v - prev[0], -robot.a_max * dt, robot.a_max * dt)
+  w = prev[1] + jnp.clip(w - prev[1], -robot.alpha_max * dt, robot.alpha_max * dt)
+  return jnp.stack([v, w])

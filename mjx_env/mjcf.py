@@ -1,0 +1,110 @@
+"""MJCF construction: the simulation model (robot + obstacle slots) and the
+standalone export of one concrete world.
+
+Simulation model. Every obstacle slot is a mocap body, so per-world positions
+live in mjx.Data (and can move during a rollout); per-world sizes are written
+into a per-world copy of geom_size. Obstacle proxies are tall prisms (boxes,
+and vertical capsules for pillars: MJX has no cheap cylinder pairs, and a
+capsule's side is the cylinder's wherever the robot can touch it), so the
+contact test is the 2D footprint test, at every height the body covers.
+Obstacles have contype 0 / conaffinity 1 and the robot contype 1 /
+conaffinity 0: the only collision pairs are robot-vs-obstacle.
+
+Export. Obstacles become static geoms with their true shape and height
+(pillars as cylinders), the robot sits at its initial pose: plain MuJoCo
+loads it, and mj_multiRay on it reproduces the simulator's lidar.
+"""
+from __future__ import annotations
+
+import numpy as np
+import mujoco
+
+from mjx_env import robots
+
+PROXY_Z = 0.1            # height of the proxies' centre (the footprint sphere's centre) [m]
+PROXY_HALF_HEIGHT = 0.5  # obstacle proxies reach 0.5 m above and below it [m]
+BOX_PREFIX, PILLAR_PREFIX = "box_", "pillar_"
+
+
+def _slot_bodies(spec: mujoco.MjSpec, num_boxes: int, num_pillars: int) -> None:
+  spec.add_material(name="obstacle", rgba=[0.6, 0.6, 0.65, 1])
+  for i in range(num_boxes):
+    b = spec.worldbody.add_body(name=f"{BOX_PREFIX}{i}", mocap=True, pos=[500.0 + 3 * i, 500.0, PROXY_Z])
+    b.add_geom(name=f"{BOX_PREFIX}{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
+               size=[0.1, 0.1, PROXY_HALF_HEIGHT], contype=0, conaffinity=1, condim=1,
+               material="obstacle")
+  for i in range(num_pillars):
+    b = spec.worldbody.add_body(name=f"{PILLAR_PREFIX}{i}", mocap=True,
+                                pos=[500.0 + 3 * (num_boxes + i), 500.0, PROXY_Z])
+    b.add_geom(name=f"{PILLAR_PREFIX}{i}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+               size=[0.1, PROXY_HALF_HEIGHT, 0], contype=0, conaffinity=1, condim=1,
+               material="obstacle")
+
+
+def simulation_model(robot: robots.RobotSpec, num_boxes: int, num_pillars: int,
+                     dt: float) -> mujoco.MjModel:
+  """The one model every world of a batch shares."""
+  spec = robots.load_asset(robot.asset)
+  spec.option.timestep = dt
+  spec.option.gravity = [0.0, 0.0, 0.0]   # planar base: no vertical dof
+  spec.option.iterations = 8              # frictionless contacts of one sphere converge in 1-3
+  spec.option.ls_iterations = 8
+  _slot_bodies(spec, num_boxes, num_pillars)
+  try:
+    return spec.compile()
+  except Exception as e:
+    raise robots.ConfigError(f"robot asset {robot.asset}: does not compile ({str(e).splitlines()[0]})") from None
+
+
+def slot_geom_ids(m: mujoco.MjModel, num_boxes: int, num_pillars: int):
+  box = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{BOX_PREFIX}{i}") for i in range(num_boxes)]
+  pil = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{PILLAR_PREFIX}{i}") for i in range(num_pillars)]
+  return np.asarray(box, np.int32), np.asarray(pil, np.int32)
+
+
+def slot_mocap_ids(m: mujoco.MjModel, num_boxes: int, num_pillars: int):
+  def mid(name):
+    return int(m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)])
+  box = [mid(f"{BOX_PREFIX}{i}") for i in range(num_boxes)]
+  pil = [mid(f"{PILLAR_PREFIX}{i}") for i in range(num_pillars)]
+  return np.asarray(box, np.int32), np.asarray(pil, np.int32)
+
+
+def export_world(world, robot: robots.RobotSpec, t: float = 0.0) -> str:
+  """Standalone MJCF (a string) of one world (numpy leaves, unbatched) with the
+  robot at its start pose. Obstacles are static geoms of their true shape."""
+  from mjx_env.world import box_pos_at  # local: keeps this module numpy-only at import
+  w = {k: np.asarray(v) for k, v in vars(world).items()}
+  spec = robots.load_asset(robot.asset)
+  spec.modelname = f"batchnav_world_{robot.name}"
+  spec.add_material(name="obstacle", rgba=[0.6, 0.6, 0.65, 1])
+  spec.add_material(name="floor", rgba=[0.9, 0.9, 0.9, 1])
+  spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
+                          contype=0, conaffinity=0, material="floor")
+  root = spec.body("robot")
+  root.pos = [float(w["start"][0]), float(w["start"][1]), 0.0]
+  root.quat = [float(np.cos(w["start"][2] / 2)), 0.0, 0.0, float(np.sin(w["start"][2] / 2))]
+  bpos = np.asarray(box_pos_at(world, t))
+  for i in np.flatnonzero(w["box_valid"]):
+    h = float(w["box_height"][i])
+    spec.worldbody.add_geom(
+        name=f"{BOX_PREFIX}{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[float(w["box_half"][i][0]), float(w["box_half"][i][1]), h / 2],
+        pos=[float(bpos[i][0]), float(bpos[i][1]), h / 2],
+        quat=[float(np.cos(w["box_yaw"][i] / 2)), 0, 0, float(np.sin(w["box_yaw"][i] / 2))],
+        contype=0, conaffinity=1, material="obstacle")
+  for i in np.flatnonzero(w["pillar_valid"]):
+    h = float(w["pillar_height"][i])
+    spec.worldbody.add_geom(
+        name=f"{PILLAR_PREFIX}{i}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[float(w["pillar_radius"][i]), h / 2, 0],
+        pos=[float(w["pillar_pos"][i][0]), float(w["pillar_pos"][i][1]), h / 2],
+        contype=0, conaffinity=1, material="obstacle")
+  if not bool(w["goal_is_line"]):
+    spec.worldbody.add_site(name="goal", pos=[float(w["goal"][0]), float(w["goal"][1]), 0.005],
+                            size=[float(w["goal_radius"]), 0.005, 0],
+                            type=mujoco.mjtGeom.mjGEOM_CYLINDER, rgba=[0.1, 0.8, 0.1, 0.4])
+  else:
+    spec.worldbody.add_site(name="goal", pos=[float(w["goal"][0]), float(w["goal"][1]), 0.005],
+                            rgba=[0.1, 0.8, 0.1, 0.4])
+  return spec.to_xml()

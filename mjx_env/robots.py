@@ -1,0 +1,145 @@
+"""Robot presets: limits and sensors in Python, geometry from the MJCF asset.
+
+The MJCF in assets/ is the single source of the robot's geometry: footprint
+radius (geom "footprint"), lidar mount (site "lidar"), range-sensor mounts
+(sites "ir_fl", "ir_fr", "ir_rl", "ir_rr"), mass and yaw inertia. Speed and
+acceleration limits and sensor characteristics come from the data sheets
+cited below.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from importlib import resources
+
+import mujoco
+import numpy as np
+
+from mjx_env.struct import ConfigError
+
+
+@dataclasses.dataclass(frozen=True)
+class LidarSpec:
+  """A planar scanner with sensor_msgs/LaserScan semantics.
+
+  Ray i points at angle_min + i * angle_increment in the robot frame (ray 0
+  forward, counterclockwise). Readings outside [range_min, range_max] are +inf.
+  """
+  num_rays: int
+  range_min: float
+  range_max: float
+  mount: tuple[float, float, float]   # x, y, z in the robot frame [m]
+  angle_min: float = 0.0
+
+  @property
+  def angle_increment(self) -> float:
+    return 2.0 * math.pi / self.num_rays
+
+  def angles(self) -> np.ndarray:
+    return (self.angle_min + self.angle_increment * np.arange(self.num_rays)).astype(np.float32)
+
+
+@dataclasses.dataclass(frozen=True)
+class RangeSpec:
+  """Narrow-cone range sensors (sensor_msgs/Range): each reading is the
+  minimum over `rays` rays spread over `fov`; no return -> +inf."""
+  names: tuple[str, ...]
+  mounts: tuple[tuple[float, float, float, float], ...]   # x, y, z, yaw per sensor
+  fov: float
+  rays: int
+  range_min: float
+  range_max: float
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotSpec:
+  name: str
+  asset: str
+  radius: float            # footprint disc [m]
+  height: float            # body top [m]
+  v_max: float             # [m/s]
+  w_max: float             # [rad/s]
+  a_max: float             # linear acceleration limit [m/s^2]
+  alpha_max: float         # angular acceleration limit [rad/s^2]
+  mass: float              # [kg]
+  yaw_inertia: float       # [kg m^2]
+  wheel_radius: float      # [m]
+  wheel_separation: float  # [m]
+  lidar: LidarSpec
+  ranges: RangeSpec | None = None
+
+  @property
+  def num_ranges(self) -> int:
+    return 0 if self.ranges is None else len(self.ranges.names)
+
+
+# name -> (asset, limits and sensor characteristics)
+_PRESETS = {
+    # ROBOTIS e-Manual: max 0.22 m/s, 2.84 rad/s; DWA defaults acc_lim_x 2.5,
+    # acc_lim_theta 3.2; LDS-01 360 rays at 1 deg, 0.12-3.5 m; wheels r 0.033,
+    # separation 0.160 m; body height 0.192 m.
+    "turtlebot3_burger": dict(
+        asset="turtlebot3_burger.xml", height=0.192, v_max=0.22, w_max=2.84,
+        a_max=2.5, alpha_max=3.2, wheel_radius=0.033, wheel_separation=0.160,
+        lidar=dict(num_rays=360, range_min=0.12, range_max=3.5)),
+    # Husarion ROSbot 2: 1.0 m/s, ~3 rad/s; RPLIDAR 720 rays at 0.5 deg,
+    # 0.2-12 m; VL53L0X ToF 0.03-0.9 m, ~25 deg cone; wheels r 0.0425,
+    # track 0.192 m.
+    "rosbot2": dict(
+        asset="rosbot2.xml", height=0.22, v_max=1.0, w_max=3.0, a_max=1.5,
+        alpha_max=6.0, wheel_radius=0.0425, wheel_separation=0.192,
+        lidar=dict(num_rays=720, range_min=0.2, range_max=12.0),
+        ranges=dict(names=("FL", "FR", "RL", "RR"), fov=math.radians(25.0), rays=5,
+                    range_min=0.03, range_max=0.9)),
+}
+
+ROBOTS = tuple(_PRESETS)
+
+
+def asset_path(filename: str) -> str:
+  return str(resources.files("assets").joinpath(filename))
+
+
+def load_asset(filename: str) -> mujoco.MjSpec:
+  """Parses an MJCF asset; a missing or malformed file is a ConfigError."""
+  path = asset_path(filename)
+  try:
+    return mujoco.MjSpec.from_file(path)
+  except Exception as e:  # mujoco raises ValueError with a multi-line message
+    first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+    raise ConfigError(f"robot asset {filename}: cannot load MJCF ({first})") from None
+
+
+@functools.lru_cache(maxsize=None)
+def get(name: str) -> RobotSpec:
+  if name not in _PRESETS:
+    raise ConfigError(f"robot={name!r}: unknown robot, one of {', '.join(ROBOTS)}")
+  p = dict(_PRESETS[name])
+  spec = load_asset(p["asset"])
+  try:
+    m = spec.compile()
+  except Exception as e:
+    raise ConfigError(f"robot asset {p['asset']}: does not compile ({str(e).splitlines()[0]})") from None
+  def need(kind, nm):
+    i = mujoco.mj_name2id(m, kind, nm)
+    if i < 0:
+      raise ConfigError(f"robot asset {p['asset']}: missing {nm!r}")
+    return i
+  body = need(mujoco.mjtObj.mjOBJ_BODY, "robot")
+  fp = need(mujoco.mjtObj.mjOBJ_GEOM, "footprint")
+  lid = need(mujoco.mjtObj.mjOBJ_SITE, "lidar")
+  lidar = LidarSpec(mount=tuple(float(v) for v in m.site_pos[lid]), **p.pop("lidar"))
+  ranges = None
+  if "ranges" in p:
+    r = p.pop("ranges")
+    mounts = []
+    for nm in r["names"]:
+      i = need(mujoco.mjtObj.mjOBJ_SITE, "ir_" + nm.lower())
+      q = m.site_quat[i]
+      yaw = math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+      mounts.append(tuple(float(v) for v in m.site_pos[i]) + (yaw,))
+    ranges = RangeSpec(mounts=tuple(mounts), **r)
+  return RobotSpec(
+      name=name, radius=float(m.geom_size[fp][0]), mass=float(m.body_mass[body]),
+      yaw_inertia=float(m.body_inertia[body][2]), lidar=lidar, ranges=ranges, **p)

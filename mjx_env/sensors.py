@@ -1,0 +1,98 @@
+"""Lidar and range sensors, cast exactly against the world's obstacles.
+
+Both sensors are evaluated at the pose they are given (the robot's current
+qpos), never from MuJoCo's xpos, which after mjx.step still holds the previous
+step's kinematics. Rays only meet obstacles, so the robot never sees itself.
+
+Shapes: ranges (..., num_rays) float32, +inf where there is no return or the
+reading falls outside [range_min, range_max] (the ROS convention).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from mjx_env import geometry, struct
+from mjx_env.robots import LidarSpec, RangeSpec
+from mjx_env.world import World, box_pos_at
+
+
+@struct.dataclass
+class LidarNoise:
+  """Per-world lidar imperfections (leaves are scalars, or (N,) batched).
+
+  reading = r + sigma * n, n ~ N(0, 1), sigma = sigma_abs + sigma_rel * r;
+  each ray is independently lost (-> +inf) with probability `dropout`; the
+  whole scan is rotated by `angle_offset` (a mounting error: rays point at
+  nominal angle + offset while the scan still reports the nominal angles).
+  """
+  sigma_abs: jax.Array = 0.0      # [m]
+  sigma_rel: jax.Array = 0.0      # [-]
+  dropout: jax.Array = 0.0        # probability in [0, 1]
+  angle_offset: jax.Array = 0.0   # [rad]
+
+
+@struct.dataclass
+class LaserScan:
+  """sensor_msgs/LaserScan: ranges plus its (static) angular layout."""
+  ranges: jax.Array
+  angle_min: float = struct.static(0.0)
+  angle_increment: float = struct.static(0.0)
+  range_min: float = struct.static(0.0)
+  range_max: float = struct.static(0.0)
+
+  def angles(self) -> jax.Array:
+    n = self.ranges.shape[-1]
+    return self.angle_min + self.angle_increment * jnp.arange(n, dtype=jnp.float32)
+
+
+def cast(world: World, origin: jax.Array, z: float, angles: jax.Array,
+         t: jax.Array = 0.0) -> jax.Array:
+  """Exact distance from origin (2,) at height z along world-frame angles (R,)
+  to the first obstacle that reaches above z. Shape: (R,), +inf on a miss."""
+  dirs = jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1)
+  tb = geometry.ray_boxes(origin, dirs, box_pos_at(world, t), world.box_half, world.box_yaw)
+  tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius)
+  tb = jnp.where(world.box_valid & (world.box_height > z), tb, jnp.inf)
+  tp = jnp.where(world.pillar_valid & (world.pillar_height > z), tp, jnp.inf)
+  return jnp.minimum(jnp.min(tb, -1, initial=jnp.inf), jnp.min(tp, -1, initial=jnp.inf))
+
+
+def mount_pose(pose: jax.Array, mount_xy, mount_yaw=0.0):
+  """World-frame origin (2,) and heading () of a sensor mounted on the robot."""
+  c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+  mx, my = mount_xy
+  return pose[:2] + jnp.stack([c * mx - s * my, s * mx + c * my]), pose[2] + mount_yaw
+
+
+def lidar_geometry(spec: LidarSpec, pose: jax.Array, angle_offset=0.0):
+  """Origin (2,) and world-frame ray angles (R,) of the lidar at `pose`."""
+  origin, heading = mount_pose(pose, spec.mount[:2])
+  return origin, heading + angle_offset + jnp.asarray(spec.angles())
+
+
+def lidar(world: World, spec: LidarSpec, pose: jax.Array, t: jax.Array,
+          noise: LidarNoise, key: jax.Array) -> LaserScan:
+  """One scan at robot pose (x, y, yaw) and time t, with noise drawn from key."""
+  origin, ang = lidar_geometry(spec, pose, noise.angle_offset)
+  r = cast(world, origin, spec.mount[2], ang, t)
+  k_n, k_d = jax.random.split(key)
+  sigma = noise.sigma_abs + noise.sigma_rel * jnp.where(jnp.isfinite(r), r, 0.0)
+  r = r + sigma * jax.random.normal(k_n, r.shape)
+  r = jnp.where(jax.random.uniform(k_d, r.shape) < noise.dropout, jnp.inf, r)
+  r = jnp.where((r >= spec.range_min) & (r <= spec.range_max), r, jnp.inf)
+  return LaserScan(ranges=r, angle_min=spec.angle_min, angle_increment=spec.angle_increment,
+                   range_min=spec.range_min, range_max=spec.range_max)
+
+
+def range_sensors(world: World, spec: RangeSpec, pose: jax.Array,
+                  t: jax.Array) -> jax.Array:
+  """Readings of the narrow-cone range sensors, in spec.names order. Shape:
+  (S,), +inf where nothing lies within [range_min, range_max]."""
+  fan = jnp.linspace(-spec.fov / 2, spec.fov / 2, spec.rays)
+  out = []
+  for x, y, z, yaw in spec.mounts:   # static unroll over 4 sensors
+    origin, heading = mount_pose(pose, (x, y), yaw)
+    r = jnp.min(cast(world, origin, z, heading + fan, t))
+    out.append(jnp.where((r >= spec.range_min) & (r <= spec.range_max), r, jnp.inf))
+  return jnp.stack(out)

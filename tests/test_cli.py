@@ -1,0 +1,115 @@
+"""The CLI end to end on a small N, and bad input failing fast with exit 2."""
+import json
+import os
+import subprocess
+import sys
+import time
+
+import mujoco
+import numpy as np
+import pytest
+
+from eval import cli, results
+
+N = 6
+
+
+@pytest.fixture(scope="module")
+def eval_dir(tmp_path_factory):
+  out = str(tmp_path_factory.mktemp("eval"))
+  rc = cli.main(["eval", "--num-episodes", str(N), "--seed", "3", "--out", out, "--no-plots",
+                 "--quiet", "--set", "time_limit=20"])
+  assert rc == 0
+  return out
+
+
+def test_eval_writes_results(eval_dir):
+  s = results.read_json(os.path.join(eval_dir, "summary.json"))
+  for k in ("scenario", "policy", "robot", "num_episodes", "seed", "outcomes", "metrics",
+            "config", "versions"):
+    assert k in s
+  assert s["scenario"] == "clutter" and s["policy"] == "state_machine" and s["seed"] == 3
+  assert set(s["outcomes"]) == {"numerical_failure", "collision", "success", "stuck", "timeout"}
+  assert sum(o["count"] for o in s["outcomes"].values()) == N
+  for o in s["outcomes"].values():
+    lo, hi = o["ci95"]
+    assert 0.0 <= lo <= o["rate"] <= hi <= 1.0
+  for m in ("time_to_goal_s", "path_length_m", "min_clearance_m"):
+    assert set(s["metrics"][m]) >= {"mean", "ci95"}
+  for v in ("batchnav", "jax", "mujoco", "mujoco-mjx"):
+    assert s["versions"][v]
+  assert s["config"]["env"]["time_limit"] == 20.0
+  assert s["config"]["policy"]["r_safe"] == 0.5
+  ep = results.read_parquet(os.path.join(eval_dir, "episodes.parquet"))
+  assert list(ep["episode"]) == list(range(N))
+  for col in ("outcome", "time_to_goal_s", "path_length_m", "min_clearance_m", "collisions"):
+    assert len(ep[col]) == N
+  assert os.path.exists(os.path.join(eval_dir, "outcomes.png"))
+  # No temporary files are left behind by the atomic writes.
+  assert not [f for f in os.listdir(eval_dir) if f.endswith(".tmp")]
+
+
+def test_export_scan_matches_mujoco(tmp_path):
+  out = str(tmp_path)
+  assert cli.main(["export", "--scenario", "clutter", "--seed", "5", "--episode", "2", "--out", out]) == 0
+  m = mujoco.MjModel.from_xml_path(os.path.join(out, "world.xml"))
+  d = mujoco.MjData(m)
+  mujoco.mj_forward(m, d)
+  body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "robot")
+  assert body >= 0
+  scan = json.load(open(os.path.join(out, "scan.json")))
+  n = len(scan["ranges"])
+  ang = scan["yaw"] + scan["angle_increment"] * np.arange(n)
+  vec = np.stack([np.cos(ang), np.sin(ang), np.zeros(n)], -1).reshape(-1)
+  dist = np.zeros(n)
+  mujoco.mj_multiRay(m, d, np.asarray(scan["origin"], float), vec, None, 1, body,
+                     np.zeros(n, np.int32), dist, None, n, mujoco.mjMAXVAL)
+  ref = np.where((dist >= scan["range_min"]) & (dist <= scan["range_max"]), dist, np.inf)
+  ours = np.array([np.inf if r is None else r for r in scan["ranges"]])
+  assert np.mean(np.isfinite(ours) == np.isfinite(ref)) >= 0.99
+  both = np.isfinite(ours) & np.isfinite(ref)
+  assert both.sum() > 100
+  assert np.abs(ours[both] - ref[both]).max() < 1e-3
+  # The robot sits at the world's start pose.
+  np.testing.assert_allclose(d.xpos[body][:2], np.asarray(scan["origin"][:2]) -
+                             np.array([np.cos(scan["yaw"]), np.sin(scan["yaw"])]) * -0.032, atol=1e-6)
+
+
+BAD = [
+    (["eval", "--scenario", "nope"], "scenario"),
+    (["eval", "--policy", "nope"], "policy"),
+    (["eval", "--robot", "nope"], "robot"),
+    (["eval", "--set", "r_saef=0.3"], "r_saef"),
+    (["eval", "--set", "r_safe=abc"], "r_safe"),
+    (["eval", "--set", "r_stop=0.6"], "r_stop"),
+    (["eval", "--set", "beta=-0.1"], "beta"),
+    (["eval", "--set", "r_safe=nan"], "r_safe"),
+    (["eval", "--set", "scenario.boxes_min=9", "--set", "scenario.boxes_max=3"], "boxes_min"),
+    (["eval", "--set", "noequals"], "noequals"),
+    (["eval", "--set", "env.control_period=0.015"], "control_period"),
+    (["eval", "--num-episodes", "0"], "num-episodes"),
+    (["eval", "--set", "wrongns.x=1"], "wrongns"),
+]
+
+
+@pytest.mark.parametrize("argv,field", BAD)
+def test_bad_input_one_line_exit_2(argv, field, tmp_path, capsys):
+  t = time.perf_counter()
+  rc = cli.main(argv + ["--out", str(tmp_path / "o"), "--quiet"])
+  err = capsys.readouterr().err.strip()
+  assert rc == 2
+  assert len(err.splitlines()) == 1 and field in err, err
+  assert time.perf_counter() - t < 5.0   # nothing compiled
+
+
+def test_out_dir_is_a_file(tmp_path, capsys):
+  f = tmp_path / "file"
+  f.write_text("x")
+  assert cli.main(["eval", "--out", str(f), "--quiet"]) == 2
+  assert "--out" in capsys.readouterr().err
+
+
+def test_console_script_usage_error():
+  r = subprocess.run([sys.executable, "-m", "eval.cli", "eval", "--num-episodes", "x"],
+                     capture_output=True, text=True)
+  assert r.returncode == 2 and "num-episodes" in r.stderr
