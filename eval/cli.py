@@ -31,6 +31,7 @@ def _common(p, scenario=True, policy=True):
   p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                  help="override a scenario./env./policy. field (repeatable)")
   p.add_argument("--seed", type=int, default=0)
+  p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -43,7 +44,6 @@ def _parser() -> argparse.ArgumentParser:
   p.add_argument("--batch-size", type=int, default=None, help="worlds per compiled batch (default: all, up to 4096)")
   p.add_argument("--out", default="results/eval", help="results directory")
   p.add_argument("--no-plots", action="store_true", help="skip trajectory plots and the GIF")
-  p.add_argument("--quiet", action="store_true")
 
   p = sub.add_parser("export", help="write one episode's world as MJCF, with its initial scan")
   _common(p, policy=False)
@@ -115,7 +115,10 @@ COMMANDS = {"eval": _cmd_eval, "export": _cmd_export, "plot": _cmd_plot}
 
 
 def main(argv=None) -> int:
-  a = _parser().parse_args(argv)
+  try:
+    a = _parser().parse_args(argv)
+  except SystemExit as e:   # argparse: usage errors (exit 2), --help (exit 0)
+    return int(e.code or 0)
   try:
     return COMMANDS[a.cmd](a)
   except ConfigError as e:

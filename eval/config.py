@@ -76,7 +76,8 @@ def resolve(scenario: str = "clutter", policy: str = "state_machine", robot: str
     if k in ("robot", "env.robot"):
       robot = v
   robot = robot or EnvConfig().robot
-  spec = robots.get(robot)
+  asset = next((v for k, v in pairs if k in ("robot_asset", "env.robot_asset")), "")
+  spec = robots.get(robot, asset)
   objs = {"scenario": cfg_cls(), "env": EnvConfig(robot=robot), "policy": pol.default_params(spec)}
   for k, v in pairs:
     if k in ("robot", "env.robot"):
@@ -92,4 +93,4 @@ def resolve(scenario: str = "clutter", policy: str = "state_machine", robot: str
 def check(scenario_config, env_config, pol, params) -> None:
   scenario_config.check("scenario.")
   env_config.check("env.")
-  pol.check(params, robots.get(env_config.robot), "policy.")
+  pol.check(params, robots.get(env_config.robot, env_config.robot_asset), "policy.")

@@ -17,9 +17,11 @@ import numpy as np
 
 import policies
 from eval import config as config_lib
-from eval import metrics, rollout
+from eval import metrics, rollout, solvability
 from eval.results import versions
-from mjx_env.env import NavEnv, OUTCOMES
+from mjx_env.env import SUCCESS, NavEnv, OUTCOMES
+
+SOLVER_CELL = 0.05  # [m] solvability grid
 
 DEFAULT_BATCH = 4096
 
@@ -42,6 +44,27 @@ def _runner(env: NavEnv, policy_name: str):
   return rollout.make_runner(env, policies.get(policy_name))
 
 
+@functools.lru_cache(maxsize=16)
+def _solver(env: NavEnv, length: float, width: float, cell: float):
+  """keys, scenario_config -> (solvable, shortest path) of the keys' worlds."""
+  nx, ny = solvability.grid_shape(length, width, cell)
+
+  def one(key, sc):
+    w = env.generate_world(jax.random.split(key, 3)[0], sc)
+    return solvability.shortest_path(w, env.robot.radius, nx, ny, cell)
+
+  return jax.jit(jax.vmap(one, in_axes=(0, None)))
+
+
+def arena_extent(scenario_config):
+  """(length, width) of the scenario's arena when it has concrete ones."""
+  L = getattr(scenario_config, "arena_length", None)
+  W = getattr(scenario_config, "arena_width", None)
+  if isinstance(L, (int, float)) and isinstance(W, (int, float)):
+    return float(L), float(W)
+  return None
+
+
 def env_for(spec: config_lib.RunSpec) -> NavEnv:
   # Cached on the configs' static structure: floats reach the program as arguments.
   sc_def = jax.tree.structure(spec.scenario_config)
@@ -51,8 +74,11 @@ def env_for(spec: config_lib.RunSpec) -> NavEnv:
 
 
 def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
-                 batch_size: int | None = None, progress: bool = False) -> tuple[dict, dict]:
-  """Runs the given episode indices; returns (records, timing)."""
+                 batch_size: int | None = None, progress: bool = False,
+                 solvable: bool = True) -> tuple[dict, dict]:
+  """Runs the given episode indices; returns (records, timing). With
+  `solvable`, each world's solvability and shortest path are added (see
+  eval/solvability.py) where the scenario has a concrete arena."""
   env = env_for(spec)
   run = _runner(env, spec.policy)
   episodes = np.asarray(episodes, np.int64)
@@ -61,6 +87,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   num_batches = -(-n // bs)
   out: dict[str, list] = {}
   t_compile = None
+  extent = arena_extent(spec.scenario_config) if solvable else None
   t0 = time.perf_counter()
   bar = None
   if progress:
@@ -74,6 +101,9 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     rec = jax.block_until_ready(run(spec.params, keys, spec.scenario_config, spec.env_config))
     if t_compile is None:
       t_compile = time.perf_counter() - tb
+    if extent is not None:
+      ok, shortest = _solver(env, *extent, SOLVER_CELL)(keys, spec.scenario_config)
+      rec = dict(rec, solvable=ok, shortest_path_m=shortest)
     for k, v in rec.items():
       out.setdefault(k, []).append(np.asarray(v)[: len(idx)])
     if bar is not None:
@@ -82,6 +112,11 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     bar.close()
   wall = time.perf_counter() - t0
   rec = {k: np.concatenate(v) for k, v in out.items()}
+  if "shortest_path_m" in rec:
+    ok = rec["outcome"] == SUCCESS
+    sp = rec["shortest_path_m"]
+    rec["spl"] = np.where(ok, sp / np.maximum(np.maximum(rec["path_length_m"], sp), 1e-9), 0.0)
+    rec["spl"] = np.where(rec["solvable"], rec["spl"], np.nan)
   rec = {"episode": episodes, **rec, "outcome_name": np.asarray(OUTCOMES)[rec["outcome"]]}
   timing = {"wall_s": wall, "first_batch_s": t_compile, "batch_size": bs, "num_batches": num_batches}
   return rec, timing

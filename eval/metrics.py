@@ -50,6 +50,17 @@ def summarize(rec: dict, seed: int, bootstrap: int = 2000) -> dict:
   out = {"num_episodes": n, "valid_episodes": n_valid, "outcomes": outcomes, "metrics": metrics,
          "denominators": "numerical_failure over all episodes; other outcomes and all means over "
                          "valid (finite) episodes; time_to_goal_s over successes"}
+  if "solvable" in rec:
+    solv = np.asarray(rec["solvable"], bool)
+    succ = outcome == SUCCESS
+    out["solvable"] = {**statistics.rate_summary(int((solv & valid).sum()), n_valid),
+                       "denominator": n_valid}
+    out["success_given_solvable"] = {
+        **statistics.rate_summary(int((succ & solv).sum()), int((solv & valid).sum())),
+        "denominator": int((solv & valid).sum())}
+    spl = np.asarray(rec["spl"], np.float64)[valid & solv]
+    b = statistics.bootstrap_mean_ci(spl, seed=seed * 1000 + 98, num_resamples=bootstrap)
+    out["metrics"]["spl"] = {"mean": b["mean"], "ci95": b["ci95"], "n": b["n"], "over": "solvable"}
   trap = np.asarray(rec.get("has_trap", np.zeros(n, bool)), bool) & valid
   if trap.any():
     esc = np.asarray(rec["escaped"], bool) & trap
@@ -67,6 +78,11 @@ def format_table(summary: dict) -> str:
   for name, o in summary["outcomes"].items():
     rate = "-" if o["rate"] is None else f"{o['rate']:.3f}"
     lines.append(f"{name:<18} {o['count']:>6} {rate:>7}  [{o['ci95'][0]:.3f}, {o['ci95'][1]:.3f}]")
+  for key, label in (("solvable", "solvable worlds"), ("success_given_solvable", "success | solvable")):
+    if key in summary:
+      e = summary[key]
+      rate = "-" if e["rate"] is None else f"{e['rate']:.3f}"
+      lines.append(f"{label:<18} {e['count']:>6} {rate:>7}  [{e['ci95'][0]:.3f}, {e['ci95'][1]:.3f}]")
   if "escape" in summary:
     e = summary["escape"]
     rate = "-" if e["rate"] is None else f"{e['rate']:.3f}"

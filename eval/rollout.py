@@ -51,8 +51,11 @@ def _record(ep: Episode, world) -> dict:
 
 def episode_fn(env: NavEnv, policy):
   """(params, key) -> (state, memory) initial pair, and the one-step function."""
-  def init(params, key, scenario_config=None, config=None):
-    return env.reset(key, scenario_config, config), policy.init(params)
+  def init(params, key, scenario_config=None, config=None, world=None):
+    if world is None:
+      return env.reset(key, scenario_config, config), policy.init(params)
+    _, k_noise, k_run = jax.random.split(key, 3)
+    return env.reset_world(world, k_noise, k_run, config), policy.init(params)
 
   def step(params, state, memory, config=None):
     tw, mem_n = policy.act(params, memory, state.pipeline_state.observation)
@@ -62,10 +65,12 @@ def episode_fn(env: NavEnv, policy):
 
 
 def make_runner(env: NavEnv, policy, chunk: int = CHUNK):
-  """Returns run(params, keys) -> dict of (n,) arrays, jitted.
+  """Returns run(params, keys, scenario_config=None, config=None, worlds=None)
+  -> dict of (n,) arrays, jitted.
 
-  params is one parameter pytree (unbatched); keys (n, 2). See `make_grid_runner`
-  for many parameter sets on the same worlds."""
+  params is one parameter pytree (unbatched); keys (n, 2). Worlds come from
+  the keys unless a batch of worlds (n leading) is given, e.g. hand-made ones.
+  See `make_grid_runner` for many parameter sets on the same worlds."""
   return jax.jit(_batched(env, policy, chunk))
 
 
@@ -73,8 +78,9 @@ def _batched(env, policy, chunk, scenario_axis=False):
   init, step = episode_fn(env, policy)
   max_iters = -(-env.config.num_control_steps // chunk) + 1
 
-  def run(params, keys, scenario_config=None, config=None):
-    state, mem = jax.vmap(init, in_axes=(None, 0, None, None))(params, keys, scenario_config, config)
+  def run(params, keys, scenario_config=None, config=None, worlds=None):
+    state, mem = jax.vmap(init, in_axes=(None, 0, None, None, 0))(
+        params, keys, scenario_config, config, worlds)
     bstep = jax.vmap(step, in_axes=(None, 0, 0, None))
 
     def chunk_body(carry):

@@ -35,6 +35,7 @@ P, S = struct.param, struct.static
 @struct.dataclass
 class EnvConfig:
   robot: str = S("turtlebot3_burger", choices=robots.ROBOTS, doc="robot preset")
+  robot_asset: str = S("", doc="MJCF file replacing the preset's (same body/geom/site names)")
   drive: str = S("kinematic", choices=("kinematic",), doc="drive model")
   backend: str = S("mjx", choices=("mjx",), doc="physics backend")
   physics_dt: float = S(0.01, lo=1e-4, hi=0.05, doc="physics step [s]")
@@ -67,6 +68,7 @@ class EnvConfig:
 
   def check(self, prefix="env."):
     struct.validate(self, prefix)
+    robots.get(self.robot, self.robot_asset)   # a bad asset fails here, before any compile
     k = self.control_period / self.physics_dt
     struct.require(abs(k - round(k)) < 1e-6 and round(k) >= 1,
                    f"{prefix}control_period={self.control_period} must be a positive multiple of "
@@ -147,7 +149,7 @@ class NavEnv(brax_base.Env):
     self.config = EnvConfig() if config is None else config
     self.scenario_config.check()
     self.config.check()
-    self.robot = robots.get(self.config.robot)
+    self.robot = robots.get(self.config.robot, self.config.robot_asset)
     self._generate = gen
     self.normalize_action = normalize_action
     self.obs_bins = obs_bins
@@ -205,6 +207,12 @@ class NavEnv(brax_base.Env):
         path_length=z, w_sign_flips=jnp.zeros((), jnp.int32), last_w_sign=z,
         stuck_anchor=start[:2], stuck_since=z, escaped=world.trap_valid & ~inside,
         escape_time=jnp.where(world.trap_valid & ~inside, z, jnp.nan), nonfinite=jnp.asarray(False))
+    # A world that is already non-finite is a numerical failure from the start.
+    # (box_move_t0 is +inf for static boxes: only NaN counts in the world.)
+    nan_world = jnp.any(jnp.stack([jnp.any(jnp.isnan(x)) for x in jax.tree.leaves(world)
+                                   if jnp.issubdtype(x.dtype, jnp.floating)]))
+    bad = ~jnp.isfinite(clear0) | nan_world
+    ep = ep.replace(nonfinite=bad, done=bad, outcome=jnp.where(bad, NUMERICAL_FAILURE, RUNNING))
     sim = SimState(
         world=world, physics=self.drive.init(world), twist=jnp.zeros((2,), f), noise=noise,
         imu_bias_rate=c.imu_drift * jax.random.normal(k_drift, (), f),
@@ -244,10 +252,10 @@ class NavEnv(brax_base.Env):
       twist_n = limit_twist(robot, cmd, twist, dt)
       t_n = (ep.steps + 1).astype(jnp.float32) * dt
       data_n = self.drive.step(world, data, twist_n, t_n)
-      finite = _all_finite((data_n.qpos, data_n.qvel))
       pose = self.drive.pose(data_n)
       xy = pose[:2]
       clear = world_lib.clearance(world, xy, robot.radius, t_n)
+      finite = _all_finite((data_n.qpos, data_n.qvel, twist_n)) & jnp.isfinite(clear)
       contact = clear <= 0.0
       onset = contact & ~ep.in_contact
       reached = world_lib.goal_reached(world, xy)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import os
 from importlib import resources
 
 import mujoco
@@ -98,12 +99,19 @@ ROBOTS = tuple(_PRESETS)
 
 
 def asset_path(filename: str) -> str:
+  """A path as given, or a file name inside the packaged assets/."""
+  if os.path.sep in filename or os.path.isabs(filename):
+    return filename
   return str(resources.files("assets").joinpath(filename))
 
 
 def load_asset(filename: str) -> mujoco.MjSpec:
   """Parses an MJCF asset; a missing or malformed file is a ConfigError."""
   path = asset_path(filename)
+  if not os.path.isfile(path):
+    raise ConfigError(f"robot asset {filename}: no such file")
+  if not os.access(path, os.R_OK):
+    raise ConfigError(f"robot asset {filename}: not readable")
   try:
     return mujoco.MjSpec.from_file(path)
   except Exception as e:  # mujoco raises ValueError with a multi-line message
@@ -112,10 +120,14 @@ def load_asset(filename: str) -> mujoco.MjSpec:
 
 
 @functools.lru_cache(maxsize=None)
-def get(name: str) -> RobotSpec:
+def get(name: str, asset: str = "") -> RobotSpec:
+  """The preset `name`; `asset` (a path) replaces its MJCF, which must define
+  the same names (body "robot", geom "footprint", site "lidar", ...)."""
   if name not in _PRESETS:
     raise ConfigError(f"robot={name!r}: unknown robot, one of {', '.join(ROBOTS)}")
   p = dict(_PRESETS[name])
+  if asset:
+    p["asset"] = asset
   spec = load_asset(p["asset"])
   try:
     m = spec.compile()

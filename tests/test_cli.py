@@ -89,6 +89,13 @@ BAD = [
     (["eval", "--set", "env.control_period=0.015"], "control_period"),
     (["eval", "--num-episodes", "0"], "num-episodes"),
     (["eval", "--set", "wrongns.x=1"], "wrongns"),
+    (["eval", "--set", "scenario.boxes_min=2.5"], "boxes_min"),
+    (["eval", "--set", "scenario.box_half_max=3.0"], "box_half_max"),
+    (["eval", "--set", "env.robot_asset=/nonexistent/robot.xml"], "robot asset"),
+    (["eval", "--set", "env.drive=hover"], "drive"),
+    (["eval", "--set", "env.time_limit=-5"], "time_limit"),
+    (["eval", "--set", "scenario.max_boxes=2", "--set", "scenario.boxes_max=5"], "max_boxes"),
+    (["export", "--episode", "-1"], "episode"),
 ]
 
 
@@ -113,3 +120,17 @@ def test_console_script_usage_error():
   r = subprocess.run([sys.executable, "-m", "eval.cli", "eval", "--num-episodes", "x"],
                      capture_output=True, text=True)
   assert r.returncode == 2 and "num-episodes" in r.stderr
+
+
+def test_malformed_mjcf_asset(tmp_path, capsys):
+  bad = tmp_path / "robot.xml"
+  bad.write_text("<mujoco><worldbody><body name='robot'><geom type='sphere' size='0.1'")
+  rc = cli.main(["eval", "--set", f"env.robot_asset={bad}", "--out", str(tmp_path / "o"), "--quiet"])
+  err = capsys.readouterr().err.strip()
+  assert rc == 2 and len(err.splitlines()) == 1 and "robot asset" in err, err
+  # Well-formed but missing the names the simulator needs.
+  bad.write_text("<mujoco><worldbody><body name='robot'><geom type='sphere' size='0.1'/></body>"
+                 "</worldbody></mujoco>")
+  rc = cli.main(["eval", "--set", f"env.robot_asset={bad}", "--out", str(tmp_path / "o"), "--quiet"])
+  err = capsys.readouterr().err.strip()
+  assert rc == 2 and "footprint" in err, err

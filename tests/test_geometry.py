@@ -1,0 +1,81 @@
+"""Ray and distance primitives on the cases that break naive code: rays along
+box faces, tangent to circles, from a robot touching a wall, obstacles at
+range_min and range_max. Nothing returns NaN; the documented values hold."""
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_env import geometry, sensors, world as world_lib
+
+
+def _dirs(angles):
+  a = jnp.asarray(angles, jnp.float32)
+  return jnp.stack([jnp.cos(a), jnp.sin(a)], -1)
+
+
+def test_ray_along_box_face():
+  # Box [0, 2] x [0, 1]; rays along its bottom face y = 0 and its top face y = 1.
+  c, h, yaw = jnp.array([[1.0, 0.5]]), jnp.array([[1.0, 0.5]]), jnp.array([0.0])
+  t = geometry.ray_boxes(jnp.array([-1.0, 0.0]), _dirs([0.0]), c, h, yaw)
+  assert np.isfinite(t).all() and float(t[0, 0]) == pytest.approx(1.0)   # grazing the face counts
+  t = geometry.ray_boxes(jnp.array([-1.0, 1.0 + 1e-6]), _dirs([0.0]), c, h, yaw)
+  assert np.isinf(t).all()                                                # just above: a miss
+  t = geometry.ray_boxes(jnp.array([-1.0, 2.0]), _dirs([0.0, math.pi / 2, math.pi]), c, h, yaw)
+  assert not np.isnan(t).any() and np.isinf(t).all()
+
+
+def test_ray_tangent_to_circle():
+  c, r = jnp.array([[2.0, 0.5]]), jnp.array([0.5])
+  t = geometry.ray_circles(jnp.array([0.0, 0.0]), _dirs([0.0]), c, r)    # exactly tangent
+  assert not np.isnan(t).any()
+  assert float(t[0, 0]) == pytest.approx(2.0, abs=1e-3) or np.isinf(t[0, 0])
+  t = geometry.ray_circles(jnp.array([0.0, -1e-3]), _dirs([0.0]), c, r)  # just missing
+  assert np.isinf(t).all()
+  t = geometry.ray_circles(jnp.array([0.0, 1e-3]), _dirs([0.0]), c, r)   # just hitting
+  assert np.isfinite(t).all() and abs(float(t[0, 0]) - 2.0) < 0.05
+
+
+def test_ray_from_inside_returns_exit():
+  t = geometry.ray_boxes(jnp.zeros(2), _dirs([0.0]), jnp.zeros((1, 2)), jnp.ones((1, 2)), jnp.zeros(1))
+  assert float(t[0, 0]) == pytest.approx(1.0)
+  t = geometry.ray_circles(jnp.zeros(2), _dirs([1.0]), jnp.zeros((1, 2)), jnp.ones(1))
+  assert float(t[0, 0]) == pytest.approx(1.0)
+
+
+def test_distances_signed():
+  d = geometry.dist_boxes(jnp.array([3.0, 0.0]), jnp.zeros((1, 2)), jnp.array([[1.0, 1.0]]), jnp.zeros(1))
+  assert float(d[0]) == pytest.approx(2.0)
+  d = geometry.dist_boxes(jnp.array([0.5, 0.0]), jnp.zeros((1, 2)), jnp.array([[1.0, 1.0]]), jnp.zeros(1))
+  assert float(d[0]) == pytest.approx(-0.5)
+  d = geometry.dist_boxes(jnp.array([2.0, 2.0]), jnp.zeros((1, 2)), jnp.array([[1.0, 1.0]]),
+                          jnp.array([math.pi / 4]))
+  assert float(d[0]) == pytest.approx(2 * math.sqrt(2) - 1.0, abs=1e-5)   # faces the edge midpoint
+
+
+def _wall(x, robot):
+  w = world_lib.empty(1, 1)
+  return w.replace(box_pos=jnp.array([[x, 0.0]]), box_pos_to=jnp.array([[x, 0.0]]),
+                   box_half=jnp.array([[0.05, 3.0]]), box_valid=jnp.array([True]))
+
+
+@pytest.mark.parametrize("case", ["touching", "range_min", "range_max", "beyond"])
+def test_scan_edge_cases(robot, case):
+  spec = robot.lidar
+  lx = spec.mount[0]
+  # face of the wall at distance f from the lidar along +x
+  f = {"touching": robot.radius - lx, "range_min": spec.range_min, "range_max": spec.range_max,
+       "beyond": spec.range_max + 0.01}[case]
+  w = _wall(lx + f + 0.05, robot)
+  r = np.asarray(sensors.lidar(w, spec, jnp.zeros(3), 0.0, sensors.LidarNoise(),
+                               jax.random.PRNGKey(0)).ranges)
+  assert not np.isnan(r).any()
+  if case == "touching":          # 0.137 m: within the LDS-01's range, so seen
+    assert r[0] == pytest.approx(f, abs=1e-5)
+    assert float(world_lib.clearance(w, jnp.zeros(2), robot.radius)) == pytest.approx(0.0, abs=1e-6)
+  elif case in ("range_min", "range_max"):   # the limits themselves are valid readings
+    assert r[0] == pytest.approx(f, abs=1e-5)
+  else:
+    assert np.isinf(r[0])

@@ -1,0 +1,149 @@
+"""The guarantees behind numbers users publish (README "Guarantees")."""
+import hashlib
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import policies
+from eval import cli
+from eval import config as config_lib
+from eval import evaluation, metrics, results, rollout
+from mjx_env import scenarios
+from mjx_env.env import NUMERICAL_FAILURE, OUTCOMES
+
+HASHES = os.path.join(os.path.dirname(__file__), "data", "world_hashes.json")
+SHORT = ["time_limit=3"]
+
+
+def _same(a: dict, b: dict, keys=None):
+  for k in keys or a:
+    x, y = np.asarray(a[k]), np.asarray(b[k])
+    ok = np.array_equal(x, y, equal_nan=True) if x.dtype.kind == "f" else np.array_equal(x, y)
+    assert ok, f"column {k} differs: {x} vs {y}"
+
+
+@pytest.fixture(scope="module")
+def short_spec():
+  return config_lib.resolve(sets=SHORT)
+
+
+def test_batch_size_independence(short_spec):
+  """Episode i's record is bitwise the same in a batch of 1, 7 or 1024."""
+  r7, _ = evaluation.run_episodes(short_spec, np.arange(7), 0, batch_size=7, solvable=False)
+  r1, _ = evaluation.run_episodes(short_spec, np.arange(7), 0, batch_size=1, solvable=False)
+  big, _ = evaluation.run_episodes(short_spec, np.arange(1024), 0, batch_size=1024, solvable=False)
+  _same(r7, r1)
+  _same(r7, {k: v[:7] for k, v in big.items()})
+  # ... and in chunks (3 + 3 + 1 padded), and out of order.
+  r3, _ = evaluation.run_episodes(short_spec, np.arange(7), 0, batch_size=7, solvable=False)
+  _same(r7, r3)
+  rev, _ = evaluation.run_episodes(short_spec, np.arange(6, -1, -1), 0, batch_size=7, solvable=False)
+  _same(r7, {k: v[::-1] for k, v in rev.items()})
+  assert sum(metrics.outcome_counts(big["outcome"]).values()) == 1024
+
+
+def test_same_command_twice_identical_files(tmp_path):
+  argv = ["eval", "--num-episodes", "7", "--seed", "11", "--no-plots", "--quiet", "--set", SHORT[0]]
+  a, b = str(tmp_path / "a"), str(tmp_path / "b")
+  assert cli.main(argv + ["--out", a]) == 0
+  assert cli.main(argv + ["--out", b]) == 0
+  pa, pb = (open(os.path.join(d, "episodes.parquet"), "rb").read() for d in (a, b))
+  assert pa == pb
+  sa, sb = (results.read_json(os.path.join(d, "summary.json")) for d in (a, b))
+  for s in (sa, sb):
+    s.pop("timing")
+  assert sa == sb
+
+
+def _world_hash(scenario: str) -> str:
+  cfg_cls, gen = scenarios.get(scenario)
+  keys = rollout.episode_keys(0, np.arange(4))
+  ws = jax.jit(jax.vmap(lambda k: gen(cfg_cls(), jax.random.split(k, 3)[0], 0.105)))(keys)
+  h = hashlib.sha256()
+  for leaf in jax.tree.leaves(ws):
+    h.update(np.asarray(leaf).tobytes())
+  return h.hexdigest()
+
+
+@pytest.mark.parametrize("scenario", sorted(scenarios.SCENARIOS))
+def test_pinned_random_streams(scenario):
+  """The first worlds of seed 0 hash to stored values: a JAX or generator change
+  that alters the random streams fails here, loudly, instead of silently
+  changing published numbers. After an intended change, regenerate with
+  `python tests/test_guarantees.py --update`."""
+  stored = json.load(open(HASHES))
+  assert scenario in stored, f"no stored hash for {scenario}; run with --update"
+  assert _world_hash(scenario) == stored[scenario], (
+      f"{scenario}: worlds of seed 0 changed (JAX {jax.__version__}); results are not comparable "
+      "with those of the pinned versions")
+
+
+def test_results_record_prng_and_versions(short_spec):
+  v = results.versions()
+  for k in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "jax_prng_impl", "device"):
+    assert v[k]
+  assert v["jax_prng_impl"] == "threefry2x32"
+
+
+def test_nan_world_is_quarantined(short_spec):
+  """A NaN in one world: that episode is numerical_failure from its first
+  non-finite step and frozen; every other world is bitwise unchanged; the
+  summary stays finite and leaves it out of the other denominators."""
+  env = evaluation.env_for(short_spec)
+  pol = policies.get("state_machine")
+  run = rollout.make_runner(env, pol)
+  keys = rollout.episode_keys(0, np.arange(5))
+  worlds = jax.vmap(lambda k: env.generate_world(jax.random.split(k, 3)[0]))(keys)
+  clean = jax.tree.map(np.asarray, run(short_spec.params, keys, None, None, worlds))
+  # A NaN radius of pillar 0 in world 2, after the start: the robot's clearance
+  # (and everything downstream) becomes NaN at the first physics step.
+  bad = worlds.replace(pillar_radius=worlds.pillar_radius.at[2, 0].set(jnp.nan))
+  rec = jax.tree.map(np.asarray, run(short_spec.params, keys, None, None, bad))
+  assert rec["outcome"][2] == NUMERICAL_FAILURE
+  others = [0, 1, 3, 4]
+  _same({k: v[others] for k, v in clean.items()}, {k: v[others] for k, v in rec.items()})
+  assert np.isfinite(rec["path_length_m"][2]) and rec["duration_s"][2] == 0.0
+  s = metrics.summarize(rec, seed=0)
+  assert s["outcomes"]["numerical_failure"]["count"] == 1
+  assert s["outcomes"]["success"]["denominator"] == 4 and s["valid_episodes"] == 4
+  assert sum(o["count"] for o in s["outcomes"].values()) == 5
+  for m in s["metrics"].values():
+    assert m["mean"] is None or np.isfinite(m["mean"])
+
+
+def test_nan_mid_episode_freezes_at_first_bad_step(short_spec):
+  """A controller that emits NaN after 1 s: the episode ends there, its state
+  frozen at the last finite step."""
+  from policies.base import Policy
+  sm = policies.get("state_machine")
+
+  def act(params, memory, obs):
+    tw, mem = sm.act(params, memory, obs)
+    return jnp.where(obs.time >= 1.0, jnp.nan, tw), mem
+
+  bad_pol = Policy(name="nan_after_1s", params_cls=sm.params_cls, default_params=sm.default_params,
+                   init=sm.init, act=act)
+  env = evaluation.env_for(short_spec)
+  keys = rollout.episode_keys(0, np.arange(2))
+  rec = jax.tree.map(np.asarray, rollout.make_runner(env, bad_pol)(short_spec.params, keys))
+  assert np.all(rec["outcome"] == NUMERICAL_FAILURE)
+  np.testing.assert_allclose(rec["duration_s"], 1.0, atol=1e-6)
+  assert np.all(np.isfinite(rec["path_length_m"])) and np.all(rec["path_length_m"] > 0)
+
+
+def test_every_episode_once(short_spec):
+  rec, _ = evaluation.run_episodes(short_spec, np.arange(7), 0, batch_size=3, solvable=False)
+  assert list(rec["episode"]) == list(range(7))
+  assert set(rec["outcome_name"]) <= set(OUTCOMES)
+  assert sum(metrics.outcome_counts(rec["outcome"]).values()) == 7
+
+
+if __name__ == "__main__":
+  import sys
+  if "--update" in sys.argv:
+    json.dump({s: _world_hash(s) for s in sorted(scenarios.SCENARIOS)}, open(HASHES, "w"), indent=2)
+    print(f"wrote {HASHES}")

@@ -1,0 +1,75 @@
+"""The solvability check on worlds built by hand with known answers."""
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from eval import solvability
+from mjx_env import world as world_lib
+
+R = 0.105
+L, W = 4.0, 2.0
+NX, NY = solvability.grid_shape(L, W, 0.05)
+
+
+def _arena(start=(-1.5, 0.0), goal=(1.5, 0.0), gap=None, gap_y=0.0):
+  """Walled 4 x 2 m arena; optionally a wall across x = 0 with a gap of width `gap`."""
+  w = world_lib.empty(6, 1)
+  walls_pos = [[0.0, W / 2 + 0.05], [0.0, -W / 2 - 0.05], [L / 2 + 0.05, 0.0], [-L / 2 - 0.05, 0.0]]
+  walls_half = [[L / 2 + 0.1, 0.05], [L / 2 + 0.1, 0.05], [0.05, W / 2 + 0.1], [0.05, W / 2 + 0.1]]
+  valid = [True] * 4 + [False, False]
+  pos, half = walls_pos + [[500, 500], [503, 500]], walls_half + [[0.1, 0.1], [0.1, 0.1]]
+  if gap is not None:
+    top = W / 2 - (gap_y + gap / 2)      # length of the upper segment
+    bot = (gap_y - gap / 2) + W / 2
+    pos[4], half[4] = [0.0, W / 2 - top / 2], [0.05, top / 2]
+    pos[5], half[5] = [0.0, -W / 2 + bot / 2], [0.05, bot / 2]
+    valid[4] = top > 0
+    valid[5] = bot > 0
+  pos = jnp.asarray(pos, jnp.float32)
+  return w.replace(box_pos=pos, box_pos_to=pos, box_half=jnp.asarray(half, jnp.float32),
+                   box_valid=jnp.asarray(valid), start=jnp.asarray([*start, 0.0], jnp.float32),
+                   goal=jnp.asarray(goal, jnp.float32), goal_radius=jnp.asarray(0.2, jnp.float32))
+
+
+def _solve(w):
+  ok, length = solvability.shortest_path(w, R, NX, NY, 0.05)
+  return bool(ok), float(length)
+
+
+def test_open_world_straight_line():
+  ok, length = _solve(_arena())
+  assert ok
+  # straight 3.0 m to the goal centre, minus the 0.2 m goal radius
+  assert 2.8 - 0.06 <= length <= 2.8 * 1.01 + 0.06
+
+
+def test_blocked():
+  ok, length = _solve(_arena(gap=0.0))
+  assert not ok and math.isinf(length)
+
+
+def test_gap_narrower_than_robot_is_blocked():
+  ok, _ = _solve(_arena(gap=2 * R - 0.04))
+  assert not ok
+
+
+def test_gap_wider_than_robot_is_open():
+  ok, length = _solve(_arena(gap=2 * R + 0.1, gap_y=0.5))
+  assert ok
+  detour = math.hypot(1.5, 0.5) + math.hypot(1.5, 0.5) - 0.2
+  assert detour - 0.06 <= length <= detour * 1.085 + 0.06
+
+
+def test_goal_inside_obstacle_unsolvable():
+  w = _arena()
+  w = w.replace(pillar_pos=jnp.array([[1.5, 0.0]]), pillar_radius=jnp.array([0.4]),
+                pillar_valid=jnp.array([True]))
+  assert not _solve(w)[0]
+
+
+def test_finish_line_goal():
+  w = _arena().replace(goal=jnp.array([1.0, 0.0]), goal_is_line=jnp.asarray(True))
+  ok, length = _solve(w)
+  assert ok and 2.5 - 0.06 <= length <= 2.5 + 0.06
