@@ -45,12 +45,27 @@ def _parser() -> argparse.ArgumentParser:
   p.add_argument("--out", default="results/eval", help="results directory")
   p.add_argument("--no-plots", action="store_true", help="skip trajectory plots and the GIF")
 
+  p = sub.add_parser("sweep", help="a parameter grid on common worlds, one compiled program, resumable")
+  _common(p)
+  p.add_argument("--grid", action="append", default=[], metavar="KEY=LO:HI:N|KEY=V1,V2",
+                 help="a grid axis (repeatable)")
+  p.add_argument("--num-episodes", type=int, default=100)
+  p.add_argument("--out", default="results/sweep")
+  p.add_argument("--max-worlds", type=int, default=None,
+                 help="worlds per compiled call (default 4096 on CPU, 131072 on GPU)")
+  p.add_argument("--no-plots", action="store_true")
+
+  p = sub.add_parser("compare", help="paired comparison of two results directories (same worlds)")
+  p.add_argument("dir_a")
+  p.add_argument("dir_b")
+  p.add_argument("--out", default=None, help="also write the comparison as JSON here")
+
   p = sub.add_parser("export", help="write one episode's world as MJCF, with its initial scan")
   _common(p, policy=False)
   p.add_argument("--episode", type=int, default=0)
   p.add_argument("--out", default="results/export")
 
-  p = sub.add_parser("plot", help="(re)draw the plots of a results directory")
+  p = sub.add_parser("plot", help="(re)draw the plots of a results or sweep directory")
   p.add_argument("dir")
   p.add_argument("--episodes", type=int, default=12, help="trajectories to draw")
   return ap
@@ -101,6 +116,10 @@ def _cmd_export(a) -> int:
 
 def _cmd_plot(a) -> int:
   from eval import plotting, results
+  if os.path.isfile(os.path.join(a.dir, "sweep.json")):
+    for p in plotting.plot_sweep(a.dir, results.read_json(os.path.join(a.dir, "sweep.json"))):
+      print(f"wrote {p}")
+    return 0
   path = os.path.join(a.dir, "summary.json")
   if not os.path.isfile(path):
     raise ConfigError(f"plot {a.dir}: no summary.json there")
@@ -111,7 +130,38 @@ def _cmd_plot(a) -> int:
   return 0
 
 
-COMMANDS = {"eval": _cmd_eval, "export": _cmd_export, "plot": _cmd_plot}
+def _cmd_sweep(a) -> int:
+  from eval import results, sweep
+  sw = sweep.build(a.scenario, a.policy, a.robot, a.sets, a.grid)
+  if a.num_episodes < 1:
+    raise ConfigError(f"--num-episodes={a.num_episodes}: must be >= 1")
+  if a.max_worlds is not None and a.max_worlds < 1:
+    raise ConfigError(f"--max-worlds={a.max_worlds}: must be >= 1")
+  results.prepare_out_dir(a.out)
+  if not a.quiet:
+    print(f"batchnav sweep: {sw.base.policy} on {sw.base.scenario} ({sw.base.robot}), "
+          f"{len(sw.cells)} cells x {a.num_episodes} episodes, seed {a.seed}", file=sys.stderr)
+  s = sweep.run(sw, a.num_episodes, a.seed, a.out, a.max_worlds, progress=not a.quiet)
+  print(sweep.format_table(s))
+  if not a.no_plots:
+    from eval import plotting
+    for p in plotting.plot_sweep(a.out, s):
+      print(f"wrote {p}")
+  print(f"results: {a.out}/sweep.json, {a.out}/sweep.parquet, {a.out}/cells/")
+  return 0
+
+
+def _cmd_compare(a) -> int:
+  from eval import compare, results
+  c = compare.compare(a.dir_a, a.dir_b)
+  print(compare.format_table(c))
+  if a.out:
+    results.write_json(a.out, c)
+  return 0
+
+
+COMMANDS = {"eval": _cmd_eval, "sweep": _cmd_sweep, "compare": _cmd_compare, "export": _cmd_export,
+            "plot": _cmd_plot}
 
 
 def main(argv=None) -> int:

@@ -42,3 +42,37 @@ def plot_results(out: str, summary: dict, episodes: dict, trajectories: bool = T
                                  env.robot.radius, env.robot.lidar.angles(), env.robot.lidar.mount,
                                  episodes=(0, 1, 2)))
   return paths
+
+
+def plot_sweep(out: str, summary: dict) -> list[str]:
+  """Heatmaps (success, collision) over the first two axes, lines over one."""
+  grid = summary["grid"]
+  cells = summary["cells"]
+  paths = []
+  if len(grid) == 1:
+    xs = [float(v) for v in grid[0]["values"]]
+    series = {}
+    for o in ("success", "collision", "timeout", "stuck"):
+      rate = np.array([c["outcomes"][o]["rate"] or 0.0 for c in cells])
+      lo = np.array([c["outcomes"][o]["ci95"][0] for c in cells])
+      hi = np.array([c["outcomes"][o]["ci95"][1] for c in cells])
+      series[o] = (rate, lo, hi)
+    title = f"{summary['policy']} on {summary['scenario']}, N = {summary['num_episodes']} per cell"
+    paths.append(plots.sweep_lines(os.path.join(out, "sweep_lines.png"), xs, series, grid[0]["key"], title))
+    return paths
+  ax_x, ax_y = grid[1], grid[0]          # cells are row-major over grid order
+  xs, ys = ax_x["values"], ax_y["values"]
+  others = int(np.prod([len(g["values"]) for g in grid[2:]])) if len(grid) > 2 else 1
+  for o in ("success", "collision"):
+    vals = np.zeros((len(ys), len(xs)))
+    lo, hi = np.zeros_like(vals), np.zeros_like(vals)
+    for c in cells[:: others] if others > 1 else cells:
+      i = c["index"] // others
+      a, b = divmod(i, len(xs))
+      vals[a, b] = c["outcomes"][o]["rate"] or 0.0
+      lo[a, b], hi[a, b] = c["outcomes"][o]["ci95"]
+    title = (f"{o} rate (95% interval): {summary['policy']} on {summary['scenario']}, "
+             f"N = {summary['num_episodes']} per cell" + (" (first values of further axes)" if others > 1 else ""))
+    paths.append(plots.sweep_heatmap(os.path.join(out, f"sweep_{o}.png"), [float(v) for v in xs],
+                                     [float(v) for v in ys], vals, lo, hi, ax_x["key"], ax_y["key"], title))
+  return paths

@@ -1,0 +1,262 @@
+"""Parameter sweeps: every cell of a grid on the same worlds, one compiled
+program, resumable.
+
+A grid axis is `key=lo:hi:n` (n values from lo to hi inclusive) or
+`key=v1,v2,...`; keys are resolved like --set (scenario./env./policy.). Only
+traced fields can be axes: a static field (a shape, a count, the time limit)
+would change the compiled program.
+
+Cells are batched along a leading axis of the (policy params, scenario config,
+env config) pytrees and vmapped inside one jitted call, all cells on the same
+episode keys (common random numbers). Work is cut into calls of `cells_per_call`
+cells x all episodes (the last call padded by repeating a cell), sized to a
+world budget; each finished cell is written atomically to
+DIR/cells/cell_NNNN/{episodes.parquet, summary.json} (summary last: it marks
+the cell done). A sweep started again with the same command skips done cells;
+with a different config, seed, episode count or package versions it refuses.
+At the end DIR/sweep.parquet (one row per cell x episode) and DIR/sweep.json
+(grid, per-cell aggregates) are written from the cell files.
+"""
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import policies
+from eval import config as config_lib
+from eval import metrics, results, rollout
+from eval.evaluation import SOLVER_CELL, _solver, arena_extent, build_summary, env_for
+from mjx_env import struct
+from mjx_env.env import OUTCOMES, SUCCESS
+from mjx_env.struct import ConfigError
+
+MANIFEST = "sweep_manifest.json"
+
+
+@dataclasses.dataclass(frozen=True)
+class Axis:
+  key: str            # "namespace.field"
+  values: tuple
+
+
+def parse_axis(text: str, base: config_lib.RunSpec) -> Axis:
+  if "=" not in text:
+    raise ConfigError(f"--grid {text!r}: expected key=lo:hi:n or key=v1,v2,...")
+  key, spec = (s.strip() for s in text.split("=", 1))
+  objs = {"scenario": base.scenario_config, "env": base.env_config, "policy": base.params}
+  ns, name = config_lib._lookup(key, objs)
+  f = {f.name: f for f in dataclasses.fields(objs[ns])}[name]
+  if f.metadata.get("static"):
+    raise ConfigError(f"--grid {ns}.{name}: a static field (it changes the compiled program); "
+                      "sweep it with separate runs")
+  if not spec:
+    raise ConfigError(f"--grid {ns}.{name}: empty axis")
+  cls = type(objs[ns])
+  if ":" in spec:
+    parts = spec.split(":")
+    if len(parts) != 3:
+      raise ConfigError(f"--grid {ns}.{name}={spec}: expected lo:hi:n")
+    try:
+      lo, hi, n = float(parts[0]), float(parts[1]), float(parts[2])
+    except ValueError:
+      raise ConfigError(f"--grid {ns}.{name}={spec}: lo, hi and n must be numbers") from None
+    if not n.is_integer() or n < 1:
+      raise ConfigError(f"--grid {ns}.{name}={spec}: n must be a positive integer")
+    vals = [float(v) for v in np.linspace(lo, hi, int(n))]
+    vals = [struct.coerce(cls, name, repr(v), prefix=f"{ns}.") for v in vals]
+  else:
+    items = [v.strip() for v in spec.split(",")]
+    if any(not v for v in items):
+      raise ConfigError(f"--grid {ns}.{name}={spec}: empty value in the list")
+    vals = [struct.coerce(cls, name, v, prefix=f"{ns}.") for v in items]
+  if len(set(vals)) != len(vals):
+    raise ConfigError(f"--grid {ns}.{name}={spec}: repeated values")
+  return Axis(key=f"{ns}.{name}", values=tuple(vals))
+
+
+@dataclasses.dataclass
+class Sweep:
+  base: config_lib.RunSpec
+  axes: list[Axis]
+  cells: list[config_lib.RunSpec]     # row-major over axes
+  values: list[tuple]                 # axis values of each cell
+
+
+def build(scenario, policy, robot, sets, grid) -> Sweep:
+  base = config_lib.resolve(scenario, policy, robot, sets)
+  axes = [parse_axis(g, base) for g in grid]
+  if not axes:
+    raise ConfigError("--grid: at least one axis is needed")
+  keys = [a.key for a in axes]
+  if len(set(keys)) != len(keys):
+    raise ConfigError(f"--grid: axis {next(k for k in keys if keys.count(k) > 1)} given twice")
+  pol = policies.get(base.policy)
+  cells, values = [], []
+  for combo in itertools.product(*[a.values for a in axes]):
+    objs = {"scenario": base.scenario_config, "env": base.env_config, "policy": base.params}
+    for a, v in zip(axes, combo):
+      ns, name = a.key.split(".", 1)
+      objs[ns] = objs[ns].replace(**{name: v})
+    try:
+      config_lib.check(objs["scenario"], objs["env"], pol, objs["policy"])
+    except ConfigError as e:
+      raise ConfigError(f"--grid cell {dict(zip(keys, combo))}: {e}") from None
+    cells.append(dataclasses.replace(base, scenario_config=objs["scenario"], env_config=objs["env"],
+                                     params=objs["policy"]))
+    values.append(combo)
+  return Sweep(base=base, axes=axes, cells=cells, values=values)
+
+
+def _stack(trees):
+  return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
+
+
+def manifest(sw: Sweep, num_episodes: int, seed: int) -> dict:
+  return {"scenario": sw.base.scenario, "policy": sw.base.policy, "robot": sw.base.robot,
+          "num_episodes": num_episodes, "seed": seed, "base_config": sw.base.to_dict(),
+          "grid": [{"key": a.key, "values": list(a.values)} for a in sw.axes],
+          "num_cells": len(sw.cells), "versions": _version_key()}
+
+
+def _version_key() -> dict:
+  v = results.versions()
+  return {k: v[k] for k in ("batchnav", "jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "numpy",
+                            "jax_prng_impl", "device")}
+
+
+def _check_resume(out: str, man: dict) -> None:
+  path = os.path.join(out, MANIFEST)
+  if not os.path.exists(path):
+    results.write_json(path, man)
+    return
+  old = results.read_json(path)
+  new = results._jsonable(man)
+  for k in ("scenario", "policy", "robot", "num_episodes", "seed", "base_config", "grid", "versions"):
+    if old.get(k) != new.get(k):
+      raise ConfigError(f"sweep {out}: cannot resume, its {k} differs from this command's "
+                        f"(use a new --out, or delete {path} to start over)")
+
+
+def cell_dir(out: str, i: int) -> str:
+  return os.path.join(out, "cells", f"cell_{i:04d}")
+
+
+def cell_done(out: str, i: int) -> bool:
+  return os.path.isfile(os.path.join(cell_dir(out, i), "summary.json"))
+
+
+def default_cells_per_call(num_cells: int, num_episodes: int, max_worlds: int) -> int:
+  return max(1, min(num_cells, max_worlds // max(1, num_episodes)))
+
+
+def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | None = None,
+        progress: bool = True) -> dict:
+  results.prepare_out_dir(out)
+  man = manifest(sw, num_episodes, seed)
+  _check_resume(out, man)
+  todo = [i for i in range(len(sw.cells)) if not cell_done(out, i)]
+  if max_worlds is None:
+    max_worlds = 4096 if jax.default_backend() == "cpu" else 1 << 17
+  per_call = default_cells_per_call(len(sw.cells), num_episodes, max_worlds)
+  if num_episodes > max_worlds:
+    raise ConfigError(f"--num-episodes={num_episodes}: more than --max-worlds={max_worlds} "
+                      "worlds in one cell; raise --max-worlds")
+  env = env_for(sw.base)
+  pol = policies.get(sw.base.policy)
+  grid_run = _grid_runner(env, pol)
+  keys = rollout.episode_keys(seed, np.arange(num_episodes))
+  extent = arena_extent(sw.base.scenario_config)
+  bar = None
+  if progress and todo:
+    from tqdm import tqdm
+    bar = tqdm(total=len(sw.cells), initial=len(sw.cells) - len(todo), unit="cell",
+               file=sys.stderr, desc="cells", leave=False)
+  t0 = time.perf_counter()
+  for start in range(0, len(todo), per_call):
+    chunk = todo[start:start + per_call]
+    padded = chunk + [chunk[-1]] * (per_call - len(chunk))
+    cs = [sw.cells[i] for i in padded]
+    recs = grid_run(_stack([c.params for c in cs]), keys, _stack([c.scenario_config for c in cs]),
+                    _stack([c.env_config for c in cs]))
+    recs = jax.tree.map(np.asarray, recs)
+    for j, i in enumerate(chunk):
+      rec = {k: v[j] for k, v in recs.items()}
+      rec = {"episode": np.arange(num_episodes), **rec,
+             "outcome_name": np.asarray(OUTCOMES)[rec["outcome"]]}
+      cell = sw.cells[i]
+      if extent is not None and arena_extent(cell.scenario_config) is not None:
+        ok, sp = _solver(env, *arena_extent(cell.scenario_config), SOLVER_CELL)(keys, cell.scenario_config)
+        rec.update(solvable=np.asarray(ok), shortest_path_m=np.asarray(sp))
+        succ = rec["outcome"] == SUCCESS
+        spl = np.where(succ, rec["shortest_path_m"] /
+                       np.maximum(np.maximum(rec["path_length_m"], rec["shortest_path_m"]), 1e-9), 0.0)
+        rec["spl"] = np.where(rec["solvable"], spl, np.nan)
+      d = cell_dir(out, i)
+      os.makedirs(d, exist_ok=True)
+      results.write_parquet(os.path.join(d, "episodes.parquet"), rec)
+      s = build_summary(cell, rec, seed)
+      s["cell"] = {"index": i, "values": dict(zip([a.key for a in sw.axes], sw.values[i]))}
+      results.write_json(os.path.join(d, "summary.json"), s)
+      if bar is not None:
+        bar.update(1)
+  if bar is not None:
+    bar.close()
+  wall = time.perf_counter() - t0
+  return finalize(sw, num_episodes, seed, out, wall, len(todo))
+
+
+_GRID_RUNNERS: dict = {}
+
+
+def _grid_runner(env, pol):
+  k = (id(env), pol.name)
+  if k not in _GRID_RUNNERS:
+    _GRID_RUNNERS[k] = rollout.make_grid_runner(env, pol)
+  return _GRID_RUNNERS[k]
+
+
+def finalize(sw: Sweep, num_episodes: int, seed: int, out: str, wall: float, ran: int) -> dict:
+  rows: dict[str, list] = {}
+  cells = []
+  names = [a.key for a in sw.axes]
+  for i in range(len(sw.cells)):
+    d = cell_dir(out, i)
+    rec = results.read_parquet(os.path.join(d, "episodes.parquet"))
+    s = results.read_json(os.path.join(d, "summary.json"))
+    n = len(rec["episode"])
+    rec = {"cell": np.full(n, i), **{k: np.full(n, v) for k, v in zip(names, sw.values[i])}, **rec}
+    for k, v in rec.items():
+      rows.setdefault(k, []).append(np.asarray(v))
+    cells.append({"index": i, "values": dict(zip(names, sw.values[i])), "outcomes": s["outcomes"],
+                  "metrics": s["metrics"], **({"escape": s["escape"]} if "escape" in s else {}),
+                  **({"success_given_solvable": s["success_given_solvable"]}
+                     if "success_given_solvable" in s else {})})
+  table = {k: np.concatenate(v) for k, v in rows.items()}
+  results.write_parquet(os.path.join(out, "sweep.parquet"), table)
+  summary = {**manifest(sw, num_episodes, seed), "versions": results.versions(),
+             "rows": "sweep.parquet: one row per cell x episode", "cells": cells,
+             "timing": {"wall_s": wall, "cells_run": ran}}
+  results.write_json(os.path.join(out, "sweep.json"), summary)
+  return summary
+
+
+def format_table(summary: dict) -> str:
+  names = [g["key"] for g in summary["grid"]]
+  head = " ".join(f"{n:>18}" for n in names)
+  lines = [f"{head} {'success':>22} {'collision':>22} {'timeout':>7} {'stuck':>7}"]
+  for c in summary["cells"]:
+    vals = " ".join(f"{c['values'][n]:>18g}" if isinstance(c['values'][n], float)
+                    else f"{str(c['values'][n]):>18}" for n in names)
+    def rate(o):
+      x = c["outcomes"][o]
+      return f"{x['rate']:.3f} [{x['ci95'][0]:.2f},{x['ci95'][1]:.2f}]" if x["rate"] is not None else "-"
+    lines.append(f"{vals} {rate('success'):>22} {rate('collision'):>22} "
+                 f"{c['outcomes']['timeout']['rate'] or 0:>7.3f} {c['outcomes']['stuck']['rate'] or 0:>7.3f}")
+  return "\n".join(lines)

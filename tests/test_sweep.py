@@ -1,0 +1,144 @@
+"""Sweeps: grid parsing, equality with separate evaluations, kill -9 and resume,
+refusal to resume a different sweep, and the compare command."""
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from eval import cli, compare, evaluation, results, sweep
+from eval import config as config_lib
+from mjx_env.struct import ConfigError
+
+SHORT = ["time_limit=3"]
+N = 4
+
+
+@pytest.mark.parametrize("grid,msg", [
+    (["r_safe="], "empty axis"),
+    (["r_safe=0.3:0.7"], "lo:hi:n"),
+    (["r_safe=0.3:0.7:0"], "positive integer"),
+    (["r_safe=0.3,,0.5"], "empty value"),
+    (["r_safe=a,b"], "r_safe"),
+    (["nope=1,2"], "nope"),
+    (["time_limit=5,10"], "static"),
+    (["r_safe=0.3,0.3"], "repeated"),
+    (["r_safe=0.3,0.5", "r_safe=0.4,0.6"], "twice"),
+    (["r_stop=0.1,0.6"], "r_stop"),          # a cell violating r_stop < r_safe
+    ([], "at least one axis"),
+])
+def test_bad_grids(grid, msg):
+  with pytest.raises(ConfigError, match=msg):
+    sweep.build("clutter", "state_machine", None, SHORT, grid)
+
+
+def test_bad_grid_cli_exit_2(tmp_path, capsys):
+  rc = cli.main(["sweep", "--grid", "r_safe=", "--out", str(tmp_path / "s"), "--quiet"])
+  err = capsys.readouterr().err.strip()
+  assert rc == 2 and len(err.splitlines()) == 1 and "r_safe" in err
+
+
+def test_axis_values():
+  sw = sweep.build("clutter", "state_machine", None, SHORT, ["r_safe=0.3:0.7:5", "beta=0,0.2,0.4"])
+  assert sw.axes[0].values == pytest.approx((0.3, 0.4, 0.5, 0.6, 0.7))
+  assert len(sw.cells) == 15 and sw.values[1] == (0.3, 0.2)
+  assert sw.cells[1].params.r_safe == 0.3 and sw.cells[1].params.beta == 0.2
+
+
+@pytest.fixture(scope="module")
+def small_sweep(tmp_path_factory):
+  out = str(tmp_path_factory.mktemp("sweep"))
+  sw = sweep.build("clutter", "state_machine", None, SHORT, ["r_safe=0.3,0.6", "beta=0,0.4"])
+  s = sweep.run(sw, N, 5, out, progress=False)
+  return sw, s, out
+
+
+def test_sweep_equals_separate_evals(small_sweep):
+  """Each 2 x 2 cell equals an `eval` of the same parameters, episode by episode."""
+  sw, s, out = small_sweep
+  table = results.read_parquet(os.path.join(out, "sweep.parquet"))
+  assert len(table["cell"]) == 4 * N
+  for i, values in enumerate(sw.values):
+    sets = SHORT + [f"r_safe={values[0]}", f"beta={values[1]}"]
+    ev = evaluation.evaluate(num_episodes=N, seed=5, sets=sets)
+    rows = table["cell"] == i
+    for col in ("outcome", "path_length_m", "min_clearance_m", "duration_s", "collisions"):
+      np.testing.assert_array_equal(table[col][rows], ev.episodes[col], err_msg=f"cell {i} {col}")
+    assert s["cells"][i]["outcomes"]["success"]["count"] == ev.summary["outcomes"]["success"]["count"]
+
+
+def test_compare_on_sweep_cells(small_sweep, capsys):
+  sw, s, out = small_sweep
+  a, b = sweep.cell_dir(out, 0), sweep.cell_dir(out, 3)
+  c = compare.compare(a, b)
+  for name, d in c["outcomes"].items():
+    assert d["both"] + d["only_a"] + d["only_b"] + d["neither"] == N
+  assert cli.main(["compare", a, b]) == 0
+  assert "McNemar" in capsys.readouterr().out
+
+
+def test_compare_refuses_different_worlds(tmp_path, capsys):
+  a, b = str(tmp_path / "a"), str(tmp_path / "b")
+  base = ["eval", "--num-episodes", str(N), "--no-plots", "--quiet", "--set", SHORT[0]]
+  assert cli.main(base + ["--seed", "1", "--out", a]) == 0
+  assert cli.main(base + ["--seed", "2", "--out", b]) == 0
+  assert cli.main(["compare", a, b]) == 2
+  assert "seed" in capsys.readouterr().err
+
+
+def test_refuses_to_resume_a_different_sweep(small_sweep):
+  sw, s, out = small_sweep
+  other = sweep.build("clutter", "state_machine", None, SHORT, ["r_safe=0.3,0.6", "beta=0,0.4"])
+  with pytest.raises(ConfigError, match="seed"):
+    sweep.run(other, N, 6, out, progress=False)
+  with pytest.raises(ConfigError, match="num_episodes"):
+    sweep.run(other, N + 1, 5, out, progress=False)
+  other = sweep.build("clutter", "state_machine", None, SHORT, ["r_safe=0.3,0.5", "beta=0,0.4"])
+  with pytest.raises(ConfigError, match="grid"):
+    sweep.run(other, N, 5, out, progress=False)
+
+
+def test_kill_and_resume(tmp_path):
+  """kill -9 at random moments, 10 times, then finish: same results as an
+  uninterrupted run, no cell lost or duplicated."""
+  env = dict(os.environ, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")  # cache dir: conftest
+  argv = [sys.executable, "-m", "eval.cli", "sweep", "--grid", "r_safe=0.3,0.45,0.6", "--grid",
+          "beta=0,0.4", "--num-episodes", str(N), "--seed", "9", "--set", SHORT[0], "--max-worlds",
+          str(N), "--no-plots", "--quiet"]
+  ref = str(tmp_path / "ref")
+  subprocess.run(argv + ["--out", ref], env=env, check=True, capture_output=True)  # fills the cache
+  t0 = time.perf_counter()
+  subprocess.run(argv + ["--out", str(tmp_path / "ref2")], env=env, check=True, capture_output=True)
+  warm = time.perf_counter() - t0
+  out = str(tmp_path / "killed")
+  rng = random.Random(0)
+  kills = 0
+  for _ in range(10):
+    p = subprocess.Popen(argv + ["--out", out], env=env, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    time.sleep(rng.uniform(0.2, 0.9 * warm))
+    if p.poll() is None:
+      p.send_signal(signal.SIGKILL)
+      kills += 1
+    p.wait()
+    if os.path.exists(os.path.join(out, "sweep.json")):
+      break
+  assert kills >= 5
+  subprocess.run(argv + ["--out", out], env=env, check=True, capture_output=True)
+  a = results.read_parquet(os.path.join(ref, "sweep.parquet"))
+  b = results.read_parquet(os.path.join(out, "sweep.parquet"))
+  assert sorted(a) == sorted(b)
+  for k in a:
+    x, y = np.asarray(a[k]), np.asarray(b[k])
+    if x.dtype.kind == "f":
+      np.testing.assert_array_equal(x, y)
+    else:
+      assert list(x) == list(y), k
+  assert len(b["cell"]) == 6 * N and sorted(set(b["cell"])) == list(range(6))
+  leftovers = [f for _, _, fs in os.walk(out) for f in fs if f.endswith(".tmp")]
+  # A kill mid-write may leave a temporary file behind; it is never read.
+  assert all(f.startswith(".") for f in leftovers)
