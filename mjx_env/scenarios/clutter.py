@@ -4,6 +4,17 @@ The robot starts near the left wall facing +x (yaw jitter), the goal is near
 the right wall; no obstacle comes within `keep_clear` of either. Obstacles are
 placed by rejection sampling with a minimum gap between their bounding discs.
 All lengths in metres.
+
+Counts: by default (density < 0) boxes ~ U{boxes_min..boxes_max} and pillars
+~ U{pillars_min..pillars_max}. With density >= 0 [obstacles / m^2 of arena,
+arena_length * arena_width] the counts are those of a homogeneous Poisson
+field instead: boxes ~ Poisson(box_fraction * density * area), pillars ~
+Poisson((1 - box_fraction) * density * area), independently (together a
+Poisson(density * area) total, each obstacle a box with probability
+box_fraction), each capped by its slot budget (check() requires the mean
+count of each kind to fit in its budget); the min / max counts are then
+ignored. Either way an obstacle with no valid place (rejection sampling) is
+left out, so crowded arenas hold fewer than drawn.
 """
 from __future__ import annotations
 
@@ -39,6 +50,9 @@ class ClutterConfig:
   goal_radius: float = P(0.25, lo=0.01, hi=10.0, doc="success radius [m]")
   goal_line: bool = S(True, doc="success on crossing the finish line x = goal x ([003]'s race); "
                       "false: reaching the goal disc")
+  density: float = P(-1.0, lo=-1.0, hi=100.0,
+                     doc="obstacles per m^2 of arena, Poisson; < 0: use the min / max counts")
+  box_fraction: float = P(0.5, lo=0.0, hi=1.0, doc="with density >= 0: probability an obstacle is a box")
 
   def check(self, prefix="scenario."):
     struct.validate(self, prefix)
@@ -54,6 +68,13 @@ class ClutterConfig:
                    f"{prefix}start_margin={self.start_margin} leaves no room in arena_length={self.arena_length}")
     struct.require(2 * max(self.box_half_max * 1.4143, self.pillar_radius_max) < min(self.arena_length, self.arena_width),
                    f"{prefix}box_half_max / pillar_radius_max: obstacles cannot fit in the arena")
+    if self.density >= 0:
+      lam = self.density * self.arena_length * self.arena_width
+      for n, frac, slots in (("boxes", self.box_fraction, "max_boxes"),
+                             ("pillars", 1.0 - self.box_fraction, "max_pillars")):
+        struct.require(frac * lam <= getattr(self, slots),
+                       f"{prefix}density={self.density}: expects {frac * lam:.1f} {n} per world, more than "
+                       f"the slot budget {prefix}{slots}={getattr(self, slots)}")
 
   @property
   def num_boxes(self) -> int:
@@ -76,8 +97,7 @@ def generate(cfg: ClutterConfig, key: jax.Array, robot_radius: float) -> World:
   goal = jnp.stack([L / 2 - cfg.start_margin, gy]).astype(f)
 
   nb, npil = cfg.max_boxes, cfg.max_pillars
-  n_box = jax.random.randint(k_nb, (), cfg.boxes_min, cfg.boxes_max + 1)
-  n_pil = jax.random.randint(k_np, (), cfg.pillars_min, cfg.pillars_max + 1)
+  n_box, n_pil = sample_counts(cfg, k_nb, k_np)
   ks1, ks2 = jax.random.split(k_size)
   half = jax.random.uniform(ks1, (nb, 2), f, cfg.box_half_min, cfg.box_half_max)
   prad = jax.random.uniform(ks2, (npil,), f, cfg.pillar_radius_min, cfg.pillar_radius_max)
@@ -111,3 +131,22 @@ def generate(cfg: ClutterConfig, key: jax.Array, robot_radius: float) -> World:
       goal_is_line=jnp.asarray(cfg.goal_line), goal_normal=jnp.array([1.0, 0.0], f),
       trap=jnp.zeros((4, 2), f), trap_valid=jnp.asarray(False))
   return park(world)
+
+
+def sample_counts(cfg, k_nb: jax.Array, k_np: jax.Array):
+  """Numbers of boxes and pillars of one world, int32 scalars (see the module
+  docstring); the uniform draws use k_nb / k_np exactly as before density
+  existed, so worlds with density < 0 are unchanged. A density that is a
+  plain (untraced) negative number skips tracing the Poisson draws, which
+  saves their compile time; a traced density (a sweep) takes both paths."""
+  n_box = jax.random.randint(k_nb, (), cfg.boxes_min, cfg.boxes_max + 1)
+  n_pil = jax.random.randint(k_np, (), cfg.pillars_min, cfg.pillars_max + 1)
+  if isinstance(cfg.density, (int, float)) and cfg.density < 0:
+    return n_box, n_pil
+  lam = jnp.maximum(jnp.asarray(cfg.density, jnp.float32), 0.0) * cfg.arena_length * cfg.arena_width
+  pb = jax.random.poisson(jax.random.fold_in(k_nb, 1), cfg.box_fraction * lam)
+  pp = jax.random.poisson(jax.random.fold_in(k_np, 1), (1.0 - cfg.box_fraction) * lam)
+  dens = jnp.asarray(cfg.density) >= 0
+  n_box = jnp.where(dens, jnp.minimum(pb, cfg.max_boxes), n_box).astype(jnp.int32)
+  n_pil = jnp.where(dens, jnp.minimum(pp, cfg.max_pillars), n_pil).astype(jnp.int32)
+  return n_box, n_pil

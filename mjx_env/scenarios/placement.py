@@ -36,6 +36,8 @@ def place_discs(key, radii, active, lo, hi, keep_out_xy, keep_out_r, min_gap,
   Returns xy (S, 2) and valid (S,) = active & a valid candidate was found.
   """
   S = radii.shape[0]
+  if S == 0:
+    return jnp.zeros((0, 2), jnp.float32), jnp.zeros((0,), bool)
   if placed_xy is None:
     placed_xy = jnp.zeros((0, 2), jnp.float32)
     placed_r = jnp.zeros((0,), jnp.float32)
