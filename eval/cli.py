@@ -55,10 +55,22 @@ def _parser() -> argparse.ArgumentParser:
                  help="worlds per compiled call (default 4096 on CPU, 131072 on GPU)")
   p.add_argument("--no-plots", action="store_true")
 
+  p = sub.add_parser("bench", help="throughput by batch size and backend, with a C MuJoCo baseline")
+  p.add_argument("--workload", default="clutter-24", choices=("clutter-24",))
+  p.add_argument("--backends", default="mjx,planar")
+  p.add_argument("--batch-sizes", default=None, help="comma list (default: 64,256 on CPU; 1024..131072 on GPU)")
+  p.add_argument("--lidar-batches", default=None, help="comma list of lidar-only batch sizes")
+  p.add_argument("--baseline-episodes", type=int, default=None, help="C MuJoCo episodes (0: skip)")
+  p.add_argument("--baseline-steps", type=int, default=100, help="control steps per baseline episode")
+  p.add_argument("--time-limit", type=float, default=None, help="episode limit [s] (default 60)")
+  p.add_argument("--out", default="results/bench/bench.json")
+  p.add_argument("--quiet", action="store_true")
+
   p = sub.add_parser("compare", help="paired comparison of two results directories (same worlds)")
   p.add_argument("dir_a")
   p.add_argument("dir_b")
   p.add_argument("--out", default=None, help="also write the comparison as JSON here")
+  p.add_argument("--quiet", action="store_true")
 
   p = sub.add_parser("export", help="write one episode's world as MJCF, with its initial scan")
   _common(p, policy=False)
@@ -68,6 +80,7 @@ def _parser() -> argparse.ArgumentParser:
   p = sub.add_parser("plot", help="(re)draw the plots of a results or sweep directory")
   p.add_argument("dir")
   p.add_argument("--episodes", type=int, default=12, help="trajectories to draw")
+  p.add_argument("--quiet", action="store_true")
   return ap
 
 
@@ -151,6 +164,37 @@ def _cmd_sweep(a) -> int:
   return 0
 
 
+def _ints(text, name):
+  try:
+    vals = [int(v) for v in text.split(",") if v.strip()]
+  except ValueError:
+    raise ConfigError(f"--{name}={text}: expected a comma list of integers") from None
+  if not vals or min(vals) < 1:
+    raise ConfigError(f"--{name}={text}: expected positive integers")
+  return vals
+
+
+def _cmd_bench(a) -> int:
+  import jax
+  from eval import bench
+  backends = [b.strip() for b in a.backends.split(",") if b.strip()]
+  for b in backends:
+    if b not in ("mjx", "planar"):
+      raise ConfigError(f"--backends: unknown backend {b!r}, one of mjx, planar")
+  gpu = jax.default_backend() != "cpu"
+  sizes = _ints(a.batch_sizes, "batch-sizes") if a.batch_sizes else (
+      [1024, 4096, 16384, 32768, 65536, 131072] if gpu else [64, 256])
+  lidar = _ints(a.lidar_batches, "lidar-batches") if a.lidar_batches else (
+      [4096, 65536, 262144] if gpu else [256])
+  base_eps = a.baseline_episodes if a.baseline_episodes is not None else (64 if gpu else 4)
+  extra = {} if a.time_limit is None else {"env.time_limit": a.time_limit}
+  rep = bench.run(a.workload, backends, sizes, lidar, base_eps, a.baseline_steps, a.out, extra,
+                  log=(lambda *x: None) if a.quiet else (lambda m: print(m, file=sys.stderr)))
+  print(bench.format_table(rep))
+  print(f"wrote {a.out}")
+  return 0
+
+
 def _cmd_compare(a) -> int:
   from eval import compare, results
   c = compare.compare(a.dir_a, a.dir_b)
@@ -160,8 +204,8 @@ def _cmd_compare(a) -> int:
   return 0
 
 
-COMMANDS = {"eval": _cmd_eval, "sweep": _cmd_sweep, "compare": _cmd_compare, "export": _cmd_export,
-            "plot": _cmd_plot}
+COMMANDS = {"eval": _cmd_eval, "sweep": _cmd_sweep, "compare": _cmd_compare, "bench": _cmd_bench,
+            "export": _cmd_export, "plot": _cmd_plot}
 
 
 def main(argv=None) -> int:

@@ -22,6 +22,7 @@ from brax.envs import base as brax_base
 from mjx_env import geometry, robots, scenarios, struct
 from mjx_env import world as world_lib
 from mjx_env.kinematic_drive import KinematicDrive, limit_twist
+from mjx_env.planar_drive import PlanarDrive
 from mjx_env.sensors import LaserScan, LidarNoise, lidar, range_sensors
 from mjx_env.world import World
 
@@ -37,7 +38,8 @@ class EnvConfig:
   robot: str = S("turtlebot3_burger", choices=robots.ROBOTS, doc="robot preset")
   robot_asset: str = S("", doc="MJCF file replacing the preset's (same body/geom/site names)")
   drive: str = S("kinematic", choices=("kinematic",), doc="drive model")
-  backend: str = S("mjx", choices=("mjx",), doc="physics backend")
+  backend: str = S("mjx", choices=("mjx", "planar"),
+                   doc="physics: MJX (reference) or the plain-JAX planar backend (kinematic drive)")
   physics_dt: float = S(0.01, lo=1e-4, hi=0.05, doc="physics step [s]")
   control_period: float = S(0.1, lo=1e-3, hi=10.0, doc="sense-and-act period [s], a multiple of physics_dt")
   time_limit: float = S(60.0, lo=0.1, hi=3600.0, doc="episode time limit [s]")
@@ -154,7 +156,8 @@ class NavEnv(brax_base.Env):
     self.normalize_action = normalize_action
     self.obs_bins = obs_bins
     sc = self.scenario_config
-    self.drive = KinematicDrive(self.robot, sc.num_boxes, sc.num_pillars, self.config.physics_dt)
+    drive_cls = PlanarDrive if self.config.backend == "planar" else KinematicDrive
+    self.drive = drive_cls(self.robot, sc.num_boxes, sc.num_pillars, self.config.physics_dt)
 
   # ---- brax Env interface -------------------------------------------------
   @property
@@ -167,7 +170,7 @@ class NavEnv(brax_base.Env):
 
   @property
   def backend(self) -> str:
-    return "mjx"
+    return self.config.backend
 
   @property
   def dt(self) -> float:

@@ -1,0 +1,181 @@
+"""`batchnav bench`: throughput of full episodes and of the lidar alone, by
+batch size and backend, against C MuJoCo on the same host in the same run.
+
+Workload clutter-24: TurtleBot3 kinematic, 24 obstacles (12 boxes, 12
+pillars) + 4 walls in an 8 x 6 m arena, 360-ray lidar, 10 Hz control,
+physics dt 0.01 s, state_machine, full episodes (60 s limit; an episode ends
+at its own success / stuck / timeout, the batch when all have ended).
+
+Reported per row: compile time (first call minus a warm call), episode
+control steps/s (steps of episodes still running: the useful work),
+batch control steps/s (batch size x steps the batch ran, finished episodes
+included), physics steps/s (10 per control step), episodes/s, and on GPU
+the peak device memory per world. Ratios against C MuJoCo are of episode
+control steps/s, measured side by side.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import policies
+from eval import config as config_lib
+from eval import results, rollout
+from eval.evaluation import env_for
+from mjx_env import sensors
+
+WORKLOADS = {
+    "clutter-24": {"scenario.max_boxes": 12, "scenario.max_pillars": 12, "scenario.boxes_min": 12,
+                   "scenario.boxes_max": 12, "scenario.pillars_min": 12, "scenario.pillars_max": 12,
+                   "scenario.arena_length": 8.0, "scenario.arena_width": 6.0,
+                   "env.time_limit": 60.0, "env.physics_dt": 0.01, "env.control_period": 0.1},
+}
+
+
+def spec_for(workload: str, backend: str, extra: dict | None = None) -> config_lib.RunSpec:
+  sets = dict(WORKLOADS[workload], **{"env.backend": backend}, **(extra or {}))
+  return config_lib.resolve("clutter", "state_machine", "turtlebot3_burger", sets)
+
+
+def _peak_bytes() -> int | None:
+  try:
+    st = jax.devices()[0].memory_stats()
+  except Exception:
+    return None
+  return None if not st else st.get("peak_bytes_in_use")
+
+
+def rollout_row(spec: config_lib.RunSpec, batch: int, reps: int = 2) -> dict:
+  env = env_for(spec)
+  run = rollout.make_runner(env, policies.get(spec.policy))
+  keys = rollout.episode_keys(0, np.arange(batch))
+  t0 = time.perf_counter()
+  rec = jax.block_until_ready(run(spec.params, keys, spec.scenario_config, spec.env_config))
+  first = time.perf_counter() - t0
+  walls = []
+  for _ in range(reps):
+    t0 = time.perf_counter()
+    rec = jax.block_until_ready(run(spec.params, keys, spec.scenario_config, spec.env_config))
+    walls.append(time.perf_counter() - t0)
+  wall = float(np.median(walls))
+  dur = np.asarray(rec["duration_s"])
+  cp = spec.env_config.control_period
+  useful = float(dur.sum() / cp)
+  batch_steps = float(batch * np.ceil(dur.max() / cp / rollout.CHUNK) * rollout.CHUNK)
+  sub = spec.env_config.substeps
+  peak = _peak_bytes()
+  return {"backend": spec.env_config.backend, "batch": batch, "compile_s": first - wall,
+          "wall_s": wall, "episode_control_steps_per_s": useful / wall,
+          "batch_control_steps_per_s": batch_steps / wall,
+          "physics_steps_per_s": useful * sub / wall, "episodes_per_s": batch / wall,
+          "peak_bytes": peak, "peak_bytes_per_world": None if peak is None else peak / batch,
+          "outcomes": np.bincount(np.asarray(rec["outcome"]), minlength=5).tolist()}
+
+
+def lidar_row(spec: config_lib.RunSpec, batch: int, reps: int = 5) -> dict:
+  env = env_for(spec)
+  keys = rollout.episode_keys(0, np.arange(batch))
+  worlds = jax.jit(jax.vmap(lambda k: env.generate_world(jax.random.split(k, 3)[0])))(keys)
+  lid = env.robot.lidar
+  prims = worlds.box_valid.shape[-1] + worlds.pillar_valid.shape[-1]
+
+  @jax.jit
+  def scan(worlds, yaw):
+    def one(w):
+      o, a = sensors.lidar_geometry(lid, w.start.at[2].add(yaw))
+      return sensors.cast(w, o, lid.mount[2], a)
+    return jax.vmap(one)(worlds)
+
+  jax.block_until_ready(scan(worlds, 0.0))
+  walls = []
+  for i in range(reps):
+    t0 = time.perf_counter()
+    jax.block_until_ready(scan(worlds, 0.01 * (i + 1)))
+    walls.append(time.perf_counter() - t0)
+  wall = float(np.median(walls))
+  return {"batch": batch, "rays": lid.num_rays, "primitives": prims, "wall_s": wall,
+          "rays_per_s": batch * lid.num_rays / wall,
+          "ray_primitive_tests_per_s": batch * lid.num_rays * prims / wall}
+
+
+def baseline(spec: config_lib.RunSpec, episodes: int, control_steps: int, processes=None) -> dict:
+  from eval import baseline_cmujoco
+  env = env_for(spec)
+  keys = rollout.episode_keys(0, np.arange(episodes))
+  worlds = jax.jit(jax.vmap(lambda k: env.generate_world(jax.random.split(k, 3)[0])))(keys)
+  w = jax.tree.map(np.asarray, worlds)
+  ws = [{k: np.asarray(getattr(w, k))[i] for k in ("box_half", "box_pos", "box_yaw", "pillar_radius",
+                                                   "pillar_pos", "start")} for i in range(episodes)]
+  p = spec.params
+  params = {k: float(getattr(p, k)) for k in ("r_safe", "r_turn", "r_stop", "beta", "v_max", "w_max",
+                                              "r_robot")}
+  sc = spec.scenario_config
+  return baseline_cmujoco.run(env.robot, sc.num_boxes, sc.num_pillars, spec.env_config.physics_dt,
+                              spec.env_config.substeps, control_steps, ws, params, processes)
+
+
+def run(workload: str, backends, batch_sizes, lidar_batches, baseline_episodes: int,
+        baseline_steps: int, out: str | None, extra: dict | None = None, log=print) -> dict:
+  dev = jax.devices()[0]
+  report = {"workload": workload, "config": WORKLOADS[workload], "extra": extra or {},
+            "device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}", "num_devices": jax.device_count(),
+            "host": {"cpus": os.cpu_count(), "machine": platform.machine()},
+            "versions": results.versions(), "rollout": [], "lidar": [], "baseline": None}
+  for be in backends:
+    spec = spec_for(workload, be, extra)
+    for b in batch_sizes:
+      try:
+        row = rollout_row(spec, b)
+      except Exception as e:  # out of memory at the largest sizes: record and stop growing
+        report["rollout"].append({"backend": be, "batch": b, "error": str(e).splitlines()[0][:200]})
+        log(f"{be} batch {b}: failed ({str(e).splitlines()[0][:120]})")
+        break
+      report["rollout"].append(row)
+      log(f"{be:>7} batch {b:>7}: {row['episode_control_steps_per_s']:>12,.0f} episode ctrl steps/s, "
+          f"{row['batch_control_steps_per_s']:>12,.0f} batch ctrl steps/s, compile {row['compile_s']:.1f} s"
+          + (f", {row['peak_bytes_per_world'] / 1e3:.1f} kB/world" if row["peak_bytes_per_world"] else ""))
+  spec = spec_for(workload, "mjx", extra)
+  for b in lidar_batches:
+    row = lidar_row(spec, b)
+    report["lidar"].append(row)
+    log(f"  lidar batch {b:>7}: {row['rays_per_s']:.3e} rays/s ({row['primitives']} primitives)")
+  if baseline_episodes > 0:
+    report["baseline"] = baseline(spec, baseline_episodes, baseline_steps)
+    bl = report["baseline"]
+    log(f"C MuJoCo, {bl['processes']} processes: {bl['control_steps_per_s']:,.0f} control steps/s")
+    for row in report["rollout"]:
+      if "error" not in row:
+        row["speedup_vs_cmujoco"] = row["episode_control_steps_per_s"] / bl["control_steps_per_s"]
+  if out:
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    results.write_json(out, report)
+  return report
+
+
+def format_table(rep: dict) -> str:
+  lines = [f"workload {rep['workload']} on {rep['device']} ({rep['host']['cpus']} CPU cores)",
+           f"{'backend':>8} {'batch':>8} {'compile s':>9} {'episode ctrl/s':>15} {'batch ctrl/s':>14} "
+           f"{'physics/s':>13} {'episodes/s':>10} {'kB/world':>9} {'x C MuJoCo':>10}"]
+  for r in rep["rollout"]:
+    if "error" in r:
+      lines.append(f"{r['backend']:>8} {r['batch']:>8}  failed: {r['error'][:60]}")
+      continue
+    kb = f"{r['peak_bytes_per_world'] / 1e3:.1f}" if r.get("peak_bytes_per_world") else "-"
+    sp = f"{r['speedup_vs_cmujoco']:.1f}" if "speedup_vs_cmujoco" in r else "-"
+    lines.append(f"{r['backend']:>8} {r['batch']:>8} {r['compile_s']:>9.1f} "
+                 f"{r['episode_control_steps_per_s']:>15,.0f} {r['batch_control_steps_per_s']:>14,.0f} "
+                 f"{r['physics_steps_per_s']:>13,.0f} {r['episodes_per_s']:>10.1f} {kb:>9} {sp:>10}")
+  for r in rep["lidar"]:
+    lines.append(f"lidar batch {r['batch']}: {r['rays_per_s']:.3e} rays/s, "
+                 f"{r['ray_primitive_tests_per_s']:.3e} ray-primitive tests/s")
+  if rep["baseline"]:
+    b = rep["baseline"]
+    lines.append(f"C MuJoCo baseline: {b['processes']} processes, {b['control_steps_per_s']:,.0f} control "
+                 f"steps/s ({b['physics_steps_per_s']:,.0f} physics steps/s)")
+  return "\n".join(lines)
