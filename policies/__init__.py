@@ -1,13 +1,25 @@
-"""Controllers: `policies.get(name)` -> Policy (see policies/base.py)."""
+"""Controllers: `policies.get(name)` -> Policy (see policies/base.py).
+
+Registered: state_machine, reactive ([000]), rosbot_ranges ([003]),
+lidar_regions ([004]), square_primitives, square_waypoints ([000] task 11),
+and for any registered NAME, "subsumption(NAME)": goal seeking subsumed by
+NAME's obstacle avoidance (policies/subsumption.py), built on first use.
+"""
 from __future__ import annotations
 
+import re
+
 from mjx_env.struct import ConfigError
-from policies import reactive, state_machine
+from policies import lidar_regions, primitives, reactive, rosbot_ranges, state_machine, subsumption
 from policies.base import Policy
 
 _REGISTRY: dict[str, Policy] = {
-    p.name: p for p in (state_machine.POLICY, reactive.POLICY)
+    p.name: p for p in (state_machine.POLICY, reactive.POLICY, rosbot_ranges.POLICY,
+                        lidar_regions.POLICY, primitives.SQUARE_PRIMITIVES,
+                        primitives.SQUARE_WAYPOINTS)
 }
+
+_WRAPPED = re.compile(r"subsumption\((.+)\)")
 
 
 def names() -> tuple[str, ...]:
@@ -20,7 +32,15 @@ def register(policy: Policy) -> None:
 
 def get(name: str) -> Policy:
   if name not in _REGISTRY:
-    raise ConfigError(f"policy={name!r}: unknown policy, one of {', '.join(_REGISTRY)}")
+    m = _WRAPPED.fullmatch(name.strip()) if isinstance(name, str) else None
+    if m is None:
+      raise ConfigError(f"policy={name!r}: unknown policy, one of {', '.join(_REGISTRY)}, "
+                        f"or subsumption(NAME) of one of them")
+    inner = get(m.group(1).strip())
+    wrapped = subsumption.subsumption(inner)
+    register(wrapped)
+    _REGISTRY.setdefault(name, wrapped)   # also under the spelling asked for
+    return wrapped
   return _REGISTRY[name]
 
 
