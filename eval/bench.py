@@ -51,7 +51,7 @@ def _peak_bytes() -> int | None:
   return None if not st else st.get("peak_bytes_in_use")
 
 
-def rollout_row(spec: config_lib.RunSpec, batch: int, reps: int = 2) -> dict:
+def rollout_row(spec: config_lib.RunSpec, batch: int, reps: int = 1) -> dict:
   env = env_for(spec)
   run = rollout.make_runner(env, policies.get(spec.policy))
   keys = rollout.episode_keys(0, np.arange(batch))
@@ -137,6 +137,8 @@ def run(workload: str, backends, batch_sizes, lidar_batches, baseline_episodes: 
         log(f"{be} batch {b}: failed ({str(e).splitlines()[0][:120]})")
         break
       report["rollout"].append(row)
+      if out:
+        _write(out, report)
       log(f"{be:>7} batch {b:>7}: {row['episode_control_steps_per_s']:>12,.0f} episode ctrl steps/s, "
           f"{row['batch_control_steps_per_s']:>12,.0f} batch ctrl steps/s, compile {row['compile_s']:.1f} s"
           + (f", {row['peak_bytes_per_world'] / 1e3:.1f} kB/world" if row["peak_bytes_per_world"] else ""))
@@ -144,6 +146,8 @@ def run(workload: str, backends, batch_sizes, lidar_batches, baseline_episodes: 
   for b in lidar_batches:
     row = lidar_row(spec, b)
     report["lidar"].append(row)
+    if out:
+      _write(out, report)
     log(f"  lidar batch {b:>7}: {row['rays_per_s']:.3e} rays/s ({row['primitives']} primitives)")
   if baseline_episodes > 0:
     report["baseline"] = baseline(spec, baseline_episodes, baseline_steps)
@@ -153,9 +157,13 @@ def run(workload: str, backends, batch_sizes, lidar_batches, baseline_episodes: 
       if "error" not in row:
         row["speedup_vs_cmujoco"] = row["episode_control_steps_per_s"] / bl["control_steps_per_s"]
   if out:
-    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    results.write_json(out, report)
+    _write(out, report)
   return report
+
+
+def _write(out: str, report: dict) -> None:
+  os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+  results.write_json(out, report)
 
 
 def format_table(rep: dict) -> str:

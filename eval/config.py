@@ -46,23 +46,65 @@ def parse_sets(items: Iterable[str]) -> list[tuple[str, str]]:
   return out
 
 
+def leaf_paths(obj, prefix: str = "") -> list[str]:
+  """Dotted paths of the settable fields of a (possibly nested) config."""
+  out = []
+  for f in dataclasses.fields(obj):
+    v = getattr(obj, f.name)
+    if dataclasses.is_dataclass(v):
+      out += leaf_paths(v, prefix + f.name + ".")
+    else:
+      out.append(prefix + f.name)
+  return out
+
+
+def get_path(obj, path: str):
+  for part in path.split("."):
+    obj = getattr(obj, part)
+  return obj
+
+
+def set_path(obj, path: str, value):
+  head, _, rest = path.partition(".")
+  if not rest:
+    return obj.replace(**{head: value})
+  return obj.replace(**{head: set_path(getattr(obj, head), rest, value)})
+
+
+def field_of(obj, path: str):
+  """(owning dataclass instance, dataclasses.Field) of a leaf path."""
+  *parents, name = path.split(".")
+  for part in parents:
+    obj = getattr(obj, part)
+  return obj, {f.name: f for f in dataclasses.fields(obj)}[name]
+
+
 def _lookup(key: str, objs: dict[str, Any]) -> tuple[str, str]:
-  """(namespace, field) for a dotted or bare key."""
-  if "." in key:
-    ns, name = key.split(".", 1)
-    if ns not in objs:
-      raise ConfigError(f"--set {key}: unknown namespace {ns!r}, one of {', '.join(NAMESPACES)}")
-    if name not in struct.field_names(objs[ns]):
-      raise ConfigError(f"--set {key}: unknown {ns} field {name!r}; "
-                        f"{ns} fields: {', '.join(struct.field_names(objs[ns]))}")
-    return ns, name
-  hits = [ns for ns, o in objs.items() if key in struct.field_names(o)]
+  """(namespace, dotted field path) for a namespaced or bare key."""
+  ns, _, rest = key.partition(".")
+  if rest and ns in objs:
+    if rest not in leaf_paths(objs[ns]):
+      raise ConfigError(f"--set {key}: unknown {ns} field {rest!r}; "
+                        f"{ns} fields: {', '.join(leaf_paths(objs[ns]))}")
+    return ns, rest
+  if rest and ns not in objs and not any(key in leaf_paths(o) for o in objs.values()):
+    raise ConfigError(f"--set {key}: unknown namespace {ns!r}, one of {', '.join(NAMESPACES)}")
+  hits = [(n, p) for n, o in objs.items() for p in leaf_paths(o)
+          if p == key or p.endswith("." + key)]
   if not hits:
-    allowed = "; ".join(f"{ns}: {', '.join(struct.field_names(o))}" for ns, o in objs.items())
+    allowed = "; ".join(f"{n}: {', '.join(leaf_paths(o))}" for n, o in objs.items())
     raise ConfigError(f"--set {key}: unknown key; known keys are {allowed}")
   if len(hits) > 1:
-    raise ConfigError(f"--set {key}: ambiguous, write one of {', '.join(h + '.' + key for h in hits)}")
-  return hits[0], key
+    raise ConfigError(f"--set {key}: ambiguous, write one of {', '.join(n + '.' + p for n, p in hits)}")
+  return hits[0]
+
+
+def apply(objs: dict[str, Any], key: str, text: str) -> dict[str, Any]:
+  """objs with the field named by `key` set from its text form."""
+  ns, path = _lookup(key, objs)
+  owner, f = field_of(objs[ns], path)
+  val = struct.coerce(type(owner), f.name, text, prefix=f"{ns}.{path.rpartition('.')[0] + '.' if '.' in path else ''}")
+  return {**objs, ns: set_path(objs[ns], path, val)}
 
 
 def resolve(scenario: str = "clutter", policy: str = "state_machine", robot: str | None = None,
@@ -82,9 +124,7 @@ def resolve(scenario: str = "clutter", policy: str = "state_machine", robot: str
   for k, v in pairs:
     if k in ("robot", "env.robot"):
       continue
-    ns, name = _lookup(k, objs)
-    val = struct.coerce(type(objs[ns]), name, v, prefix=f"{ns}.")
-    objs[ns] = objs[ns].replace(**{name: val})
+    objs = apply(objs, k, v)
   check(objs["scenario"], objs["env"], pol, objs["policy"])
   return RunSpec(scenario=scenario, policy=policy, robot=robot, scenario_config=objs["scenario"],
                  env_config=objs["env"], params=objs["policy"])

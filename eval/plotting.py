@@ -16,11 +16,16 @@ from eval.evaluation import env_for
 def spec_from_summary(summary: dict) -> config_lib.RunSpec:
   cfg = summary["config"]
   sets = {}
+
+  def flat(prefix, d):
+    for k, v in d.items():
+      if isinstance(v, dict):
+        flat(f"{prefix}{k}.", v)
+      elif prefix + k != "env.robot":
+        sets[prefix + k] = str(v)
+
   for ns in ("scenario", "env", "policy"):
-    for k, v in cfg[ns].items():
-      if ns == "env" and k == "robot":
-        continue
-      sets[f"{ns}.{k}"] = str(v)
+    flat(f"{ns}.", cfg[ns])
   return config_lib.resolve(summary["scenario"], summary["policy"], summary["robot"], sets)
 
 

@@ -52,13 +52,13 @@ def parse_axis(text: str, base: config_lib.RunSpec) -> Axis:
   key, spec = (s.strip() for s in text.split("=", 1))
   objs = {"scenario": base.scenario_config, "env": base.env_config, "policy": base.params}
   ns, name = config_lib._lookup(key, objs)
-  f = {f.name: f for f in dataclasses.fields(objs[ns])}[name]
+  owner, f = config_lib.field_of(objs[ns], name)
   if f.metadata.get("static"):
     raise ConfigError(f"--grid {ns}.{name}: a static field (it changes the compiled program); "
                       "sweep it with separate runs")
   if not spec:
     raise ConfigError(f"--grid {ns}.{name}: empty axis")
-  cls = type(objs[ns])
+  cls, fname = type(owner), f.name
   if ":" in spec:
     parts = spec.split(":")
     if len(parts) != 3:
@@ -70,12 +70,12 @@ def parse_axis(text: str, base: config_lib.RunSpec) -> Axis:
     if not n.is_integer() or n < 1:
       raise ConfigError(f"--grid {ns}.{name}={spec}: n must be a positive integer")
     vals = [float(v) for v in np.linspace(lo, hi, int(n))]
-    vals = [struct.coerce(cls, name, repr(v), prefix=f"{ns}.") for v in vals]
+    vals = [struct.coerce(cls, fname, repr(v), prefix=f"{ns}.") for v in vals]
   else:
     items = [v.strip() for v in spec.split(",")]
     if any(not v for v in items):
       raise ConfigError(f"--grid {ns}.{name}={spec}: empty value in the list")
-    vals = [struct.coerce(cls, name, v, prefix=f"{ns}.") for v in items]
+    vals = [struct.coerce(cls, fname, v, prefix=f"{ns}.") for v in items]
   if len(set(vals)) != len(vals):
     raise ConfigError(f"--grid {ns}.{name}={spec}: repeated values")
   return Axis(key=f"{ns}.{name}", values=tuple(vals))
@@ -102,8 +102,8 @@ def build(scenario, policy, robot, sets, grid) -> Sweep:
   for combo in itertools.product(*[a.values for a in axes]):
     objs = {"scenario": base.scenario_config, "env": base.env_config, "policy": base.params}
     for a, v in zip(axes, combo):
-      ns, name = a.key.split(".", 1)
-      objs[ns] = objs[ns].replace(**{name: v})
+      ns, path = a.key.split(".", 1)
+      objs[ns] = config_lib.set_path(objs[ns], path, v)
     try:
       config_lib.check(objs["scenario"], objs["env"], pol, objs["policy"])
     except ConfigError as e:

@@ -15,9 +15,15 @@ The class is a brax `Env`: its State has pipeline_state / obs / reward / done
 """
 from __future__ import annotations
 
+import abc
+
 import jax
 import jax.numpy as jnp
-from brax.envs import base as brax_base
+
+try:  # brax is pinned and installed; only its Env / State types are used here
+  from brax.envs import base as brax_base
+except ImportError:  # pragma: no cover - a host without brax still runs evaluations
+  brax_base = None
 
 from mjx_env import geometry, robots, scenarios, struct
 from mjx_env import world as world_lib
@@ -128,6 +134,24 @@ class SimState:
   episode: Episode
 
 
+if brax_base is None:  # pragma: no cover
+  @struct.dataclass
+  class _State:
+    """brax.envs.base.State's fields."""
+    pipeline_state: object
+    obs: jax.Array
+    reward: jax.Array
+    done: jax.Array
+    metrics: dict
+    info: dict
+
+  class _Env(abc.ABC):
+    pass
+
+  class brax_base:  # noqa: N801 - stands in for the brax module
+    State, Env = _State, _Env
+
+
 def _tree_where(c, a, b):
   return jax.tree.map(lambda x, y: jnp.where(c, x, y), a, b)
 
@@ -214,7 +238,7 @@ class NavEnv(brax_base.Env):
     # (box_move_t0 is +inf for static boxes: only NaN counts in the world.)
     nan_world = jnp.any(jnp.stack([jnp.any(jnp.isnan(x)) for x in jax.tree.leaves(world)
                                    if jnp.issubdtype(x.dtype, jnp.floating)]))
-    bad = ~jnp.isfinite(clear0) | nan_world
+    bad = jnp.isnan(clear0) | nan_world   # +inf clearance: a world with no obstacles at all
     ep = ep.replace(nonfinite=bad, done=bad, outcome=jnp.where(bad, NUMERICAL_FAILURE, RUNNING))
     sim = SimState(
         world=world, physics=self.drive.init(world), twist=jnp.zeros((2,), f), noise=noise,
@@ -258,7 +282,7 @@ class NavEnv(brax_base.Env):
       pose = self.drive.pose(data_n)
       xy = pose[:2]
       clear = world_lib.clearance(world, xy, robot.radius, t_n)
-      finite = _all_finite((data_n.qpos, data_n.qvel, twist_n)) & jnp.isfinite(clear)
+      finite = _all_finite((data_n.qpos, data_n.qvel, twist_n)) & ~jnp.isnan(clear)
       contact = clear <= 0.0
       onset = contact & ~ep.in_contact
       reached = world_lib.goal_reached(world, xy)

@@ -143,8 +143,10 @@ def test_collision_just_before_goal_is_collision(small_env, fns):
 
 def test_success_and_timeout_at_the_limit():
   """Reaching the goal on the very last physics step is success; one step
-  later is timeout, and the episode then lasts exactly the time limit."""
-  probe = _env(time_limit=5.0, control_period=0.01, stuck_time=100.0)
+  later is timeout, and the episode then lasts exactly the time limit. (The
+  outcome logic is the environment's, shared by both backends: the planar one
+  keeps the three compiles here short.)"""
+  probe = _env(time_limit=5.0, control_period=0.01, stuck_time=100.0, backend="planar")
   reset = jax.jit(lambda w: probe.reset_world(w, jax.random.PRNGKey(0), jax.random.PRNGKey(1)))
   w = _worldfor(probe, goal=[0.5, 0.0], goal_is_line=True)
   s = reset(w)
@@ -156,7 +158,7 @@ def test_success_and_timeout_at_the_limit():
   j = int(ep.steps)                      # physics step that reached the line
   dt = probe.config.physics_dt
   for limit, outcome in ((j * dt, SUCCESS), ((j - 1) * dt, TIMEOUT)):
-    env = _env(time_limit=round(limit, 6), control_period=0.01, stuck_time=100.0)
+    env = _env(time_limit=round(limit, 6), control_period=0.01, stuck_time=100.0, backend="planar")
     s = jax.jit(lambda w: env.reset_world(w, jax.random.PRNGKey(0), jax.random.PRNGKey(1)))(w)
     st = jax.jit(env.step)
     for _ in range(env.config.num_control_steps):
@@ -185,9 +187,9 @@ def test_stuck(small_env, fns):
   assert float(s2.reward) == 0.0
 
 
-def test_brax_env_interface(clutter_env):
+def test_brax_env_interface():
   from brax.envs import base
-  env = clutter_env
+  env = mjx_env.make("clutter", config=mjx_env.EnvConfig(backend="planar"))
   assert isinstance(env, base.Env)
   s = jax.jit(env.reset)(jax.random.PRNGKey(3))
   assert s.obs.shape == (env.observation_size,) and env.action_size == 2

@@ -31,18 +31,25 @@ def short_spec():
   return config_lib.resolve(sets=SHORT)
 
 
-def test_batch_size_independence(short_spec):
-  """Episode i's record is bitwise the same in a batch of 1, 7 or 1024."""
+@pytest.fixture(scope="module")
+def planar_spec():
+  return config_lib.resolve(sets=SHORT + ["env.backend=planar"])
+
+
+def test_batch_size_independence(short_spec, planar_spec):
+  """Episode i's record is bitwise the same in a batch of 1, 7 or 1024, in
+  chunks, and out of order. (MJX for 1 and 7; the 1024-world batch on the
+  planar backend, whose rollout machinery is the same, to keep CI short.)"""
   r7, _ = evaluation.run_episodes(short_spec, np.arange(7), 0, batch_size=7, solvable=False)
   r1, _ = evaluation.run_episodes(short_spec, np.arange(7), 0, batch_size=1, solvable=False)
-  big, _ = evaluation.run_episodes(short_spec, np.arange(1024), 0, batch_size=1024, solvable=False)
   _same(r7, r1)
-  _same(r7, {k: v[:7] for k, v in big.items()})
-  # ... and in chunks (3 + 3 + 1 padded), and out of order.
-  r3, _ = evaluation.run_episodes(short_spec, np.arange(7), 0, batch_size=7, solvable=False)
-  _same(r7, r3)
   rev, _ = evaluation.run_episodes(short_spec, np.arange(6, -1, -1), 0, batch_size=7, solvable=False)
   _same(r7, {k: v[::-1] for k, v in rev.items()})
+  p7, _ = evaluation.run_episodes(planar_spec, np.arange(7), 0, batch_size=7, solvable=False)
+  p3, _ = evaluation.run_episodes(planar_spec, np.arange(7), 0, batch_size=3, solvable=False)  # 3+3+1 padded
+  big, _ = evaluation.run_episodes(planar_spec, np.arange(1024), 0, batch_size=1024, solvable=False)
+  _same(p7, p3)
+  _same(p7, {k: v[:7] for k, v in big.items()})
   assert sum(metrics.outcome_counts(big["outcome"]).values()) == 1024
 
 
@@ -135,8 +142,8 @@ def test_nan_mid_episode_freezes_at_first_bad_step(short_spec):
   assert np.all(np.isfinite(rec["path_length_m"])) and np.all(rec["path_length_m"] > 0)
 
 
-def test_every_episode_once(short_spec):
-  rec, _ = evaluation.run_episodes(short_spec, np.arange(7), 0, batch_size=3, solvable=False)
+def test_every_episode_once(planar_spec):
+  rec, _ = evaluation.run_episodes(planar_spec, np.arange(7), 0, batch_size=3, solvable=False)
   assert list(rec["episode"]) == list(range(7))
   assert set(rec["outcome_name"]) <= set(OUTCOMES)
   assert sum(metrics.outcome_counts(rec["outcome"]).values()) == 7

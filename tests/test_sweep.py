@@ -14,7 +14,9 @@ from eval import cli, compare, evaluation, results, sweep
 from eval import config as config_lib
 from mjx_env.struct import ConfigError
 
-SHORT = ["time_limit=3"]
+# The sweep machinery is backend-independent; the planar backend keeps the
+# compiles (one per process in the kill test) short.
+SHORT = ["time_limit=3", "env.backend=planar"]
 N = 4
 
 
@@ -83,7 +85,7 @@ def test_compare_on_sweep_cells(small_sweep, capsys):
 
 def test_compare_refuses_different_worlds(tmp_path, capsys):
   a, b = str(tmp_path / "a"), str(tmp_path / "b")
-  base = ["eval", "--num-episodes", str(N), "--no-plots", "--quiet", "--set", SHORT[0]]
+  base = ["eval", "--num-episodes", str(N), "--no-plots", "--quiet", "--set", SHORT[0], "--set", SHORT[1]]
   assert cli.main(base + ["--seed", "1", "--out", a]) == 0
   assert cli.main(base + ["--seed", "2", "--out", b]) == 0
   assert cli.main(["compare", a, b]) == 2
@@ -107,7 +109,8 @@ def test_kill_and_resume(tmp_path):
   uninterrupted run, no cell lost or duplicated."""
   env = dict(os.environ, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")  # cache dir: conftest
   argv = [sys.executable, "-m", "eval.cli", "sweep", "--grid", "r_safe=0.3,0.45,0.6", "--grid",
-          "beta=0,0.4", "--num-episodes", str(N), "--seed", "9", "--set", SHORT[0], "--max-worlds",
+          "beta=0,0.4", "--num-episodes", str(N), "--seed", "9", "--set", SHORT[0], "--set", SHORT[1],
+          "--max-worlds",
           str(N), "--no-plots", "--quiet"]
   ref = str(tmp_path / "ref")
   subprocess.run(argv + ["--out", ref], env=env, check=True, capture_output=True)  # fills the cache

@@ -1,0 +1,158 @@
+"""Result tables of the docs, reproducible with one command each:
+
+  python -m eval.tables memory_effect --num-episodes 1000 --out docs/results
+  python -m eval.tables backend_agreement --num-episodes 2000 --out docs/results
+  python -m eval.tables rosbot_controllers --num-episodes 1000 --out docs/results
+  python -m eval.tables control_period --num-episodes 1000 --out docs/results
+
+Each writes NAME.json (every summary, with versions and device) and NAME.md
+(the table). Rates are 95% Wilson intervals over the episodes.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import jax
+import numpy as np
+
+from eval import config as config_lib
+from eval import evaluation, results, statistics
+from mjx_env.env import OUTCOMES
+
+TABLES = {
+    "memory_effect": [(sc, pol, None, {}) for sc in ("u_trap", "corner", "door", "clutter")
+                      for pol in ("state_machine", "reactive")],
+    "rosbot_controllers": [(sc, pol, "rosbot2", {}) for sc in ("clutter", "u_trap", "low_obstacle")
+                           for pol in ("rosbot_ranges", "lidar_regions", "subsumption(state_machine)")],
+    "control_period": [("clutter", "lidar_regions", "rosbot2", {"env.control_period": cp})
+                       for cp in (0.1, 0.2, 0.5, 1.0, 1.4, 2.0)],
+}
+AGREEMENT = ("clutter", "u_trap", "door")
+
+
+def _rate(s, key):
+  o = s["outcomes"][key] if key in s["outcomes"] else s.get(key)
+  if o is None or o["rate"] is None:
+    return "-"
+  return f"{o['rate']:.3f} [{o['ci95'][0]:.3f}, {o['ci95'][1]:.3f}]"
+
+
+def _row(s, label_sets):
+  esc = _rate({"outcomes": {}, "escape": s["escape"]}, "escape") if "escape" in s else "-"
+  ttg = s["metrics"]["time_to_goal_s"]
+  ttg = f"{ttg['mean']:.1f}" if ttg["mean"] is not None else "-"
+  dith = s["metrics"]["dithering_per_min"]["mean"]
+  return (f"| {s['scenario']} | {s['policy']}{label_sets} | {_rate(s, 'success')} | {_rate(s, 'collision')} | "
+          f"{_rate(s, 'timeout')} | {_rate(s, 'stuck')} | {esc} | {ttg} | {dith:.1f} |")
+
+
+def run_table(name: str, n: int, seed: int, out: str, batch_size: int | None) -> str:
+  rows, summaries = [], []
+  for scenario, policy, robot, sets in TABLES[name]:
+    t = time.perf_counter()
+    r = evaluation.evaluate(scenario=scenario, policy=policy, robot=robot, num_episodes=n, seed=seed,
+                            sets=sets, batch_size=batch_size)
+    s = r.summary
+    summaries.append(s)
+    lab = "" if not sets else " (" + ", ".join(f"{k.split('.')[-1]}={v}" for k, v in sets.items()) + ")"
+    rows.append(_row(s, lab))
+    print(rows[-1], f"  [{time.perf_counter() - t:.0f} s]", file=sys.stderr, flush=True)
+    results.write_json(os.path.join(out, f"{name}.json"), {"table": name, "summaries": summaries})
+  dev = summaries[0]["versions"]["device"]
+  md = [f"<!-- python -m eval.tables {name} --num-episodes {n} --seed {seed} ({dev}, "
+        f"jax {summaries[0]['versions']['jax']}) -->",
+        "| scenario | controller | success | collision | timeout | stuck | escape | time to goal s | w reversals/min |",
+        "|---|---|---|---|---|---|---|---|---|", *rows]
+  text = "\n".join(md) + "\n"
+  results.atomic_write(os.path.join(out, f"{name}.md"), lambda p: open(p, "w").write(text))
+  return text
+
+
+def backend_agreement(n: int, seed: int, out: str, batch_size: int | None) -> str:
+  """Paired outcomes of the MJX and planar backends on the same episodes."""
+  import policies
+  from eval import rollout
+  lines = [f"<!-- python -m eval.tables backend_agreement --num-episodes {n} --seed {seed} -->",
+           "| scenario | agreement | success MJX | success planar | difference (MJX - planar) | McNemar p |",
+           "|---|---|---|---|---|---|"]
+  report = {"num_episodes": n, "seed": seed, "scenarios": {}, "versions": results.versions()}
+  details = []
+  for sc in AGREEMENT:
+    recs = {}
+    for be in ("mjx", "planar"):
+      spec = config_lib.resolve(sc, "state_machine", None, {"env.backend": be})
+      recs[be], _ = evaluation.run_episodes(spec, np.arange(n), seed, batch_size, solvable=False)
+    om, op = recs["mjx"]["outcome"], recs["planar"]["outcome"]
+    agree = float(np.mean(om == op))
+    d = statistics.paired_difference(om == 2, op == 2)
+    dis = np.flatnonzero(om != op)
+    causes = _causes(sc, dis[:50], seed, recs)
+    report["scenarios"][sc] = {"agreement": agree, "success": d, "disagreements": causes,
+                               "num_disagreements": int(len(dis))}
+    lines.append(f"| {sc} | {agree:.4f} ({int((om == op).sum())}/{n}) | {d['rate_a']:.3f} | {d['rate_b']:.3f} | "
+                 f"{d['diff']:+.4f} [{d['ci95'][0]:+.4f}, {d['ci95'][1]:+.4f}] | {d['mcnemar_p']:.3g} |")
+    for c in causes:
+      details.append(f"| {sc} | {c['episode']} | {c['mjx']} | {c['planar']} | {c['cause']} |")
+    print(lines[-1], file=sys.stderr, flush=True)
+    results.write_json(os.path.join(out, "backend_agreement.json"), report)
+  text = "\n".join(lines) + "\n\nDisagreeing episodes (first 50 per scenario):\n\n" + \
+      "| scenario | episode | MJX | planar | cause |\n|---|---|---|---|---|\n" + "\n".join(details) + "\n"
+  results.atomic_write(os.path.join(out, "backend_agreement.md"), lambda p: open(p, "w").write(text))
+  del policies, rollout
+  return text
+
+
+def _causes(sc, episodes, seed, recs):
+  """Why two backends disagree on an episode: where their paths first part
+  (> 1 cm) and what happened before that."""
+  import policies
+  from eval import rollout
+  if len(episodes) == 0:
+    return []
+  trajs = {}
+  for be in ("mjx", "planar"):
+    spec = config_lib.resolve(sc, "state_machine", None, {"env.backend": be})
+    env = evaluation.env_for(spec)
+    trajs[be] = rollout.trajectories(env, policies.get("state_machine"), spec.params,
+                                     rollout.episode_keys(seed, episodes))
+  out = []
+  for j, e in enumerate(episodes):
+    pm, pp = trajs["mjx"]["traj"]["pose"][j], trajs["planar"]["traj"]["pose"][j]
+    dev = np.linalg.norm(pm[:, :2] - pp[:, :2], axis=-1)
+    k = int(np.argmax(dev > 0.01)) if (dev > 0.01).any() else None
+    fc = [float(recs[b]["first_collision_s"][e]) for b in ("mjx", "planar")]
+    t_div = None if k is None else k * 0.1
+    if t_div is None:
+      cause = "paths within 1 cm throughout: outcome decided at a threshold (e.g. stuck timer, goal edge)"
+    elif any(np.isfinite(c) and c <= t_div + 0.1 for c in fc):
+      cause = f"paths part at {t_div:.1f} s, after a contact (contact models differ)"
+    else:
+      cause = (f"paths part at {t_div:.1f} s without contact: float rounding amplified by the "
+               "controller's discrete switching")
+    out.append({"episode": int(e), "mjx": OUTCOMES[int(recs['mjx']['outcome'][e])],
+                "planar": OUTCOMES[int(recs['planar']['outcome'][e])], "cause": cause,
+                "divergence_s": t_div})
+  return out
+
+
+def main(argv=None):
+  ap = argparse.ArgumentParser(prog="python -m eval.tables")
+  ap.add_argument("name", choices=sorted(TABLES) + ["backend_agreement"])
+  ap.add_argument("--num-episodes", type=int, default=1000)
+  ap.add_argument("--seed", type=int, default=0)
+  ap.add_argument("--batch-size", type=int, default=None)
+  ap.add_argument("--out", default="docs/results")
+  a = ap.parse_args(argv)
+  os.makedirs(a.out, exist_ok=True)
+  print(f"{a.name} on {jax.devices()[0]}", file=sys.stderr)
+  if a.name == "backend_agreement":
+    print(backend_agreement(a.num_episodes, a.seed, a.out, a.batch_size))
+  else:
+    print(run_table(a.name, a.num_episodes, a.seed, a.out, a.batch_size))
+
+
+if __name__ == "__main__":
+  main()
