@@ -56,6 +56,18 @@ def _solver(env: NavEnv, length: float, width: float, cell: float):
   return jax.jit(jax.vmap(one, in_axes=(0, None)))
 
 
+def shard_worlds(x: jax.Array) -> jax.Array:
+  """Splits the leading (world) axis over every local device, so one command
+  uses all GPUs of a host; the jitted rollout is partitioned along it (each
+  world's computation is independent; only the all-done test of the
+  while_loop reduces across devices). A single device: unchanged."""
+  devs = jax.local_devices()
+  if len(devs) == 1:
+    return x
+  mesh = jax.sharding.Mesh(np.asarray(devs), ("worlds",))
+  return jax.device_put(x, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("worlds")))
+
+
 def arena_extent(scenario_config):
   """(length, width) of the scenario's arena when it has concrete ones."""
   L = getattr(scenario_config, "arena_length", None)
@@ -84,6 +96,8 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   episodes = np.asarray(episodes, np.int64)
   n = len(episodes)
   bs = int(min(n, batch_size or DEFAULT_BATCH))
+  ndev = jax.device_count()
+  bs = -(-bs // ndev) * ndev          # whole worlds per device; the padding is dropped
   num_batches = -(-n // bs)
   out: dict[str, list] = {}
   t_compile = None
@@ -96,7 +110,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   for b in range(num_batches):
     idx = episodes[b * bs:(b + 1) * bs]
     pad = np.concatenate([idx, idx[-1] + 1 + np.arange(bs - len(idx))]) if len(idx) < bs else idx
-    keys = rollout.episode_keys(seed, pad)
+    keys = shard_worlds(rollout.episode_keys(seed, pad))
     tb = time.perf_counter()
     rec = jax.block_until_ready(run(spec.params, keys, spec.scenario_config, spec.env_config))
     if t_compile is None:

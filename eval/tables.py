@@ -49,9 +49,13 @@ def _row(s, label_sets):
           f"{_rate(s, 'timeout')} | {_rate(s, 'stuck')} | {esc} | {ttg} | {dith:.1f} |")
 
 
-def run_table(name: str, n: int, seed: int, out: str, batch_size: int | None) -> str:
+def run_table(name: str, n: int, seed: int, out: str, batch_size: int | None,
+              only: tuple[str, ...] = ()) -> str:
   rows, summaries = [], []
+  suffix = "" if not only else "_" + "_".join(only)
   for scenario, policy, robot, sets in TABLES[name]:
+    if only and scenario not in only:
+      continue
     t = time.perf_counter()
     r = evaluation.evaluate(scenario=scenario, policy=policy, robot=robot, num_episodes=n, seed=seed,
                             sets=sets, batch_size=batch_size)
@@ -60,14 +64,15 @@ def run_table(name: str, n: int, seed: int, out: str, batch_size: int | None) ->
     lab = "" if not sets else " (" + ", ".join(f"{k.split('.')[-1]}={v}" for k, v in sets.items()) + ")"
     rows.append(_row(s, lab))
     print(rows[-1], f"  [{time.perf_counter() - t:.0f} s]", file=sys.stderr, flush=True)
-    results.write_json(os.path.join(out, f"{name}.json"), {"table": name, "summaries": summaries})
+    results.write_json(os.path.join(out, f"{name}{suffix}.json"), {"table": name, "summaries": summaries})
   dev = summaries[0]["versions"]["device"]
-  md = [f"<!-- python -m eval.tables {name} --num-episodes {n} --seed {seed} ({dev}, "
+  flag = "".join(f" --only {o}" for o in only)
+  md = [f"<!-- python -m eval.tables {name}{flag} --num-episodes {n} --seed {seed} ({dev}, "
         f"jax {summaries[0]['versions']['jax']}) -->",
         "| scenario | controller | success | collision | timeout | stuck | escape | time to goal s | w reversals/min |",
         "|---|---|---|---|---|---|---|---|---|", *rows]
   text = "\n".join(md) + "\n"
-  results.atomic_write(os.path.join(out, f"{name}.md"), lambda p: open(p, "w").write(text))
+  results.atomic_write(os.path.join(out, f"{name}{suffix}.md"), lambda p: open(p, "w").write(text))
   return text
 
 
@@ -145,13 +150,14 @@ def main(argv=None):
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--batch-size", type=int, default=None)
   ap.add_argument("--out", default="docs/results")
+  ap.add_argument("--only", action="append", default=[], help="only rows of this scenario (repeatable)")
   a = ap.parse_args(argv)
   os.makedirs(a.out, exist_ok=True)
   print(f"{a.name} on {jax.devices()[0]}", file=sys.stderr)
   if a.name == "backend_agreement":
     print(backend_agreement(a.num_episodes, a.seed, a.out, a.batch_size))
   else:
-    print(run_table(a.name, a.num_episodes, a.seed, a.out, a.batch_size))
+    print(run_table(a.name, a.num_episodes, a.seed, a.out, a.batch_size, tuple(a.only)))
 
 
 if __name__ == "__main__":

@@ -14,14 +14,18 @@ The side walls run the full outer depth D + t, so they overlap the back wall
 at both closed corners (no gap a ray could pass through). The walls' convex
 hull is the rectangle u in [0, D + t], |v| <= M/2 + t.
 
-The robot starts inside the U: centre at (inset, lateral) in the U frame,
-facing the closed end (yaw = U yaw + heading jitter); with the default
-inset >= 0.15 m and radius <= 0.12 m it is entirely inside the mouth plane,
-as a robot that drove into the U. The goal (a point) is beyond the closed
-end near the +x arena wall, so the robot must back out of the U and go
-around it. Trap region (escape metric): the hull grown by trap_margin on
-every side, u in [-m, D + t + m], |v| <= M/2 + t + m; a start with
-inset > -trap_margin lies inside it. All lengths in metres.
+The robot starts in front of the mouth on the U's axis (0.2-0.4 m before the
+mouth plane, lateral jitter), facing into it (yaw = U yaw + heading jitter),
+as a robot about to drive into the U ([003] scenario 4). The defaults give a
+U wide and deep enough (mouth 1.0-1.4 m, depth 0.8-1.2 m) for a robot to
+drive in and turn around inside: with the first defaults (mouth 0.5-0.8 m,
+robot starting inside it) every point of the U lay within the state
+machine's stopping distance of a wall and no controller could move at all
+(docs/results.md). The goal (a point) is beyond the closed end near the +x
+arena wall, so the robot must come out of the U and go around it. Trap
+region (escape metric): the hull grown by trap_margin (0.5 m) on every side,
+u in [-m, D + t + m], |v| <= M/2 + t + m; a start with inset > -trap_margin
+lies inside it. All lengths in metres.
 """
 from __future__ import annotations
 
@@ -43,21 +47,21 @@ P, S = struct.param, struct.static
 class UTrapConfig:
   arena_length: float = P(6.0, lo=1.0, hi=100.0, doc="arena extent along x [m]")
   arena_width: float = P(4.0, lo=1.0, hi=100.0, doc="arena extent along y [m]")
-  depth_min: float = P(0.6, lo=0.05, hi=50.0,
+  depth_min: float = P(0.8, lo=0.05, hi=50.0,
                        doc="inner depth D, mouth plane to the closed end ~ U(depth_min, depth_max) [m]")
-  depth_max: float = P(1.0, lo=0.05, hi=50.0, doc="")
-  mouth_min: float = P(0.5, lo=0.05, hi=50.0,
+  depth_max: float = P(1.2, lo=0.05, hi=50.0, doc="")
+  mouth_min: float = P(1.0, lo=0.05, hi=50.0,
                        doc="mouth width M between the side walls' inner faces ~ U(mouth_min, mouth_max) [m]")
-  mouth_max: float = P(0.8, lo=0.05, hi=50.0, doc="")
+  mouth_max: float = P(1.4, lo=0.05, hi=50.0, doc="")
   wall_thickness: float = P(0.05, lo=0.01, hi=1.0, doc="thickness t of the U's walls [m]")
   wall_height: float = P(0.5, lo=0.01, hi=5.0, doc="height of the U's walls [m]")
   mouth_x: float = P(-0.5, lo=-50.0, hi=50.0, doc="x of the mouth centre (the U opens toward -x) [m]")
   yaw_jitter: float = P(0.2, lo=0.0, hi=0.8, doc="U axis yaw ~ U(-j, j) around +x [rad]")
-  trap_margin: float = P(0.3, lo=0.0, hi=10.0, doc="trap region = walls' hull grown by this [m]")
-  start_inset_min: float = P(0.15, lo=-5.0, hi=50.0,
+  trap_margin: float = P(0.5, lo=0.0, hi=10.0, doc="trap region = walls' hull grown by this [m]")
+  start_inset_min: float = P(-0.4, lo=-5.0, hi=50.0,
                              doc="start centre's depth inside the mouth plane along the axis "
                                  "~ U(min, max) [m]; negative: in front of the mouth")
-  start_inset_max: float = P(0.3, lo=-5.0, hi=50.0, doc="")
+  start_inset_max: float = P(-0.2, lo=-5.0, hi=50.0, doc="")
   start_lateral: float = P(0.05, lo=0.0, hi=5.0, doc="start offset from the axis ~ U(-s, s) [m]")
   heading_jitter: float = P(0.2, lo=0.0, hi=3.1416,
                             doc="start yaw = U yaw + U(-j, j) (facing the closed end) [rad]")

@@ -1,0 +1,32 @@
+"""The world batch sharded over 4 (forced host) devices gives the same
+per-episode results as one device."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+SCRIPT = """
+import sys, numpy as np, jax
+from eval import config, evaluation
+spec = config.resolve(sets=["time_limit=3", "env.backend=planar"])
+rec, _ = evaluation.run_episodes(spec, np.arange(10), 0, batch_size=10, solvable=False)
+assert jax.device_count() == int(sys.argv[2]), jax.devices()
+np.savez(sys.argv[1], **{k: v for k, v in rec.items() if v.dtype.kind != "U"})
+"""
+
+
+def _run(tmp_path, devices):
+  out = str(tmp_path / f"rec{devices}.npz")
+  env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
+  subprocess.run([sys.executable, "-c", SCRIPT, out, str(devices)], env=env, check=True,
+                 capture_output=True)
+  return dict(np.load(out))
+
+
+def test_four_devices_match_one(tmp_path):
+  one, four = _run(tmp_path, 1), _run(tmp_path, 4)
+  assert sorted(one) == sorted(four)
+  for k in one:
+    np.testing.assert_array_equal(one[k], four[k], err_msg=k)
+  assert len(one["outcome"]) == 10
