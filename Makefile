@@ -19,5 +19,8 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+bench: $(STAMP)
+	$(BIN)/batchnav bench --batch-sizes 64 --lidar-batches 256 --baseline-episodes 4 --time-limit 10
+
 clean:
 	rm -rf $(VENV) results

@@ -73,6 +73,20 @@ def test_sweep_equals_separate_evals(small_sweep):
     assert s["cells"][i]["outcomes"]["success"]["count"] == ev.summary["outcomes"]["success"]["count"]
 
 
+def test_scenario_and_env_axes(tmp_path):
+  """Scenario and environment floats are grid axes too, in the same program."""
+  sw = sweep.build("clutter", "state_machine", None, SHORT,
+                   ["scenario.min_gap=0,0.4", "env.lidar_sigma_abs=0,0.05"])
+  s = sweep.run(sw, 2, 1, str(tmp_path), progress=False)
+  assert [c["values"] for c in s["cells"]][3] == {"scenario.min_gap": 0.4, "env.lidar_sigma_abs": 0.05}
+  table = results.read_parquet(os.path.join(str(tmp_path), "sweep.parquet"))
+  # A different min_gap draws different obstacle positions on the same keys.
+  a = [results.read_json(os.path.join(sweep.cell_dir(str(tmp_path), i), "summary.json"))
+       for i in (0, 2)]
+  assert a[0]["config"]["scenario"]["min_gap"] == 0.0 and a[1]["config"]["scenario"]["min_gap"] == 0.4
+  assert len(table["cell"]) == 8
+
+
 def test_compare_on_sweep_cells(small_sweep, capsys):
   sw, s, out = small_sweep
   a, b = sweep.cell_dir(out, 0), sweep.cell_dir(out, 3)
