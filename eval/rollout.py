@@ -125,7 +125,7 @@ def trajectories(env: NavEnv, policy, params, keys):
 
     def snap(s):
       sim = s.pipeline_state
-      return dict(pose=sim.physics.qpos[..., :3], twist=sim.twist, done=sim.episode.done,
+      return dict(pose=jax.vmap(env.drive.pose)(sim.physics), twist=sim.twist, done=sim.episode.done,
                   ranges=sim.observation.scan.ranges)
 
     def body(c, _):

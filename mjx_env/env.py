@@ -29,6 +29,7 @@ from mjx_env import geometry, robots, scenarios, struct
 from mjx_env import world as world_lib
 from mjx_env.kinematic_drive import KinematicDrive, limit_twist
 from mjx_env.planar_drive import PlanarDrive
+from mjx_env.wheeled_drive import WheeledDrive
 from mjx_env.sensors import LaserScan, LidarNoise, lidar, range_sensors
 from mjx_env.world import World
 
@@ -43,7 +44,8 @@ P, S = struct.param, struct.static
 class EnvConfig:
   robot: str = S("turtlebot3_burger", choices=robots.ROBOTS, doc="robot preset")
   robot_asset: str = S("", doc="MJCF file replacing the preset's (same body/geom/site names)")
-  drive: str = S("kinematic", choices=("kinematic",), doc="drive model")
+  drive: str = S("kinematic", choices=("kinematic", "wheeled"),
+                 doc="kinematic (planar base tracking the twist) or wheeled (MJX dynamics, docs/wheeled.md)")
   backend: str = S("mjx", choices=("mjx", "planar"),
                    doc="physics: MJX (reference) or the plain-JAX planar backend (kinematic drive)")
   physics_dt: float = S(0.01, lo=1e-4, hi=0.05, doc="physics step [s]")
@@ -78,6 +80,8 @@ class EnvConfig:
     struct.validate(self, prefix)
     robots.get(self.robot, self.robot_asset)   # a bad asset fails here, before any compile
     k = self.control_period / self.physics_dt
+    struct.require(not (self.drive == "wheeled" and self.backend == "planar"),
+                   f"{prefix}drive=wheeled needs {prefix}backend=mjx (the planar backend is kinematic)")
     struct.require(abs(k - round(k)) < 1e-6 and round(k) >= 1,
                    f"{prefix}control_period={self.control_period} must be a positive multiple of "
                    f"{prefix}physics_dt={self.physics_dt}")
@@ -180,7 +184,10 @@ class NavEnv(brax_base.Env):
     self.normalize_action = normalize_action
     self.obs_bins = obs_bins
     sc = self.scenario_config
-    drive_cls = PlanarDrive if self.config.backend == "planar" else KinematicDrive
+    if self.config.drive == "wheeled":
+      drive_cls = WheeledDrive
+    else:
+      drive_cls = PlanarDrive if self.config.backend == "planar" else KinematicDrive
     self.drive = drive_cls(self.robot, sc.num_boxes, sc.num_pillars, self.config.physics_dt)
 
   # ---- brax Env interface -------------------------------------------------
@@ -340,13 +347,17 @@ class NavEnv(brax_base.Env):
         done=ended, outcome=jnp.where(ended, outcome, RUNNING))
     ep = _tree_where(ep0.done, ep0, ep)
 
-    # Odometry and IMU from the true motion of this control period.
-    pose0_, pose1 = pose0, self.drive.pose(data)
+    # Odometry: wheel encoders where the drive has wheels (slip shows as
+    # odometry error), else the true motion of this control period; then the
+    # configured noise.
     key, k_o1, k_o2 = jax.random.split(sim.key, 3)
-    dxy = pose1[:2] - pose0_[:2]
-    c0, s0 = jnp.cos(pose0_[2]), jnp.sin(pose0_[2])
-    ds = c0 * dxy[0] + s0 * dxy[1]          # forward displacement
-    dth = geometry.wrap_angle(pose1[2] - pose0_[2])
+    if hasattr(self.drive, "odometry_increment"):
+      ds, dth = self.drive.odometry_increment(sim.physics, data)
+    else:
+      pose1 = self.drive.pose(data)
+      dxy = pose1[:2] - pose0[:2]
+      ds = jnp.cos(pose0[2]) * dxy[0] + jnp.sin(pose0[2]) * dxy[1]   # forward displacement
+      dth = geometry.wrap_angle(pose1[2] - pose0[2])
     ds_m = ds * (1.0 + c.odom_sigma_dist * jax.random.normal(k_o1))
     dth_m = dth * (1.0 + c.odom_sigma_yaw * jax.random.normal(k_o2))
     oth = sim.odom[2] + 0.5 * dth_m

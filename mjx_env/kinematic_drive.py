@@ -26,11 +26,12 @@ from mujoco import mjx
 
 from mjx_env import mjcf
 from mjx_env.robots import RobotSpec
-from mjx_env.world import World, box_pos_at
+from mjx_env.obstacle_slots import ObstacleSlots
+from mjx_env.world import World
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class KinematicDrive:
+class KinematicDrive(ObstacleSlots):
   """Holds the compiled shared model; pure functions of (world, data)."""
   robot: RobotSpec
   num_boxes: int
@@ -52,32 +53,12 @@ class KinematicDrive:
     object.__setattr__(self, "_mass", mass)
     object.__setattr__(self, "_fmax", fmax)
 
-  def world_model(self, world: World) -> mjx.Model:
-    """The shared model with this world's obstacle sizes (vmap-friendly)."""
-    box_g, pil_g, _, _ = self._ids
-    size = self.model.geom_size
-    h = jnp.full((self.num_boxes, 1), mjcf.PROXY_HALF_HEIGHT, jnp.float32)
-    size = size.at[box_g].set(jnp.concatenate([world.box_half, h], -1))
-    pil = jnp.stack([world.pillar_radius, jnp.full_like(world.pillar_radius, mjcf.PROXY_HALF_HEIGHT),
-                     jnp.zeros_like(world.pillar_radius)], -1)
-    size = size.at[pil_g].set(pil)
-    return self.model.replace(geom_size=size)
-
-  def _mocap(self, world: World, t, mocap_pos):
-    _, _, box_m, pil_m = self._ids
-    z = jnp.full((self.num_boxes, 1), mjcf.PROXY_Z, jnp.float32)
-    mocap_pos = mocap_pos.at[box_m].set(jnp.concatenate([box_pos_at(world, t), z], -1))
-    zp = jnp.full((self.num_pillars, 1), mjcf.PROXY_Z, jnp.float32)
-    return mocap_pos.at[pil_m].set(jnp.concatenate([world.pillar_pos, zp], -1))
-
   def init(self, world: World) -> mjx.Data:
     _, _, box_m, _ = self._ids
     d = mjx.make_data(self.model)
-    half = world.box_yaw / 2
-    quat = jnp.stack([jnp.cos(half), jnp.zeros_like(half), jnp.zeros_like(half), jnp.sin(half)], -1)
     d = d.replace(qpos=world.start.astype(jnp.float32),
                   mocap_pos=self._mocap(world, 0.0, d.mocap_pos),
-                  mocap_quat=d.mocap_quat.at[box_m].set(quat))
+                  mocap_quat=d.mocap_quat.at[box_m].set(self._box_quats(world)))
     return mjx.forward(self.world_model(world), d)
 
   def pose(self, d: mjx.Data) -> jax.Array:
