@@ -73,8 +73,7 @@ def _worker(args):
   fmax = 4.0 * mass * np.array([robot.a_max + robot.v_max * robot.w_max] * 2 + [robot.alpha_max])
   control_steps = 0
   for w in worlds:
-    m.geom_size[box_g, :2] = w["box_half"]
-    m.geom_size[pil_g, 0] = w["pillar_radius"]
+    mjcf.set_slot_sizes(m, w["box_half"], w["pillar_radius"])
     mujoco.mj_resetData(m, d)
     d.mocap_pos[box_m, :2] = w["box_pos"]
     d.mocap_pos[box_m, 2] = mjcf.PROXY_Z

@@ -70,6 +70,28 @@ def slot_mocap_ids(m: mujoco.MjModel, num_boxes: int, num_pillars: int):
   return np.asarray(box, np.int32), np.asarray(pil, np.int32)
 
 
+def set_slot_sizes(m: mujoco.MjModel, box_half, pillar_radius) -> None:
+  """Writes one world's obstacle sizes into a C MuJoCo model, bounding
+  volumes included: mj_step's broad phase and mj_ray cull by geom_rbound,
+  geom_aabb and the bodies' BVH (bvh_aabb), all computed at compile time,
+  so stale ones silently drop contacts and ray hits."""
+  nb, npil = len(box_half), len(pillar_radius)
+  box_g, pil_g = slot_geom_ids(m, nb, npil)
+  hx, hy = np.asarray(box_half)[:, 0], np.asarray(box_half)[:, 1]
+  hz = PROXY_HALF_HEIGHT
+  m.geom_size[box_g, 0], m.geom_size[box_g, 1] = hx, hy
+  m.geom_rbound[box_g] = np.sqrt(hx ** 2 + hy ** 2 + hz ** 2)
+  m.geom_aabb[box_g] = np.stack([0 * hx, 0 * hx, 0 * hx, hx, hy, hz + 0 * hx], -1)
+  r = np.asarray(pillar_radius)
+  m.geom_size[pil_g, 0] = r
+  m.geom_rbound[pil_g] = r + hz
+  m.geom_aabb[pil_g] = np.stack([0 * r, 0 * r, 0 * r, r, r, hz + r], -1)
+  for g in np.concatenate([box_g, pil_g]):   # one geom per slot body, at its origin
+    b = m.geom_bodyid[g]
+    assert m.body_bvhnum[b] == 1
+    m.bvh_aabb[m.body_bvhadr[b]] = m.geom_aabb[g]
+
+
 def export_world(world, robot: robots.RobotSpec, t: float = 0.0) -> str:
   """Standalone MJCF (a string) of one world (numpy leaves, unbatched) with the
   robot at its start pose. Obstacles are static geoms of their true shape."""
