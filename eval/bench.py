@@ -15,6 +15,7 @@ control steps/s, measured side by side.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
@@ -105,6 +106,16 @@ def lidar_row(spec: config_lib.RunSpec, batch: int, reps: int = 5) -> dict:
 
 
 def baseline(spec: config_lib.RunSpec, episodes: int, control_steps: int, processes=None) -> dict:
+  if spec.env_config.drive == "wheeled":
+    # Full episodes of the wheeled model in C MuJoCo (mj_step, mj_multiRay,
+    # the state machine), cut at control_steps.
+    from eval import cmujoco_episodes
+    c = spec.env_config
+    spec = dataclasses.replace(spec, env_config=dataclasses.replace(
+        c, time_limit=control_steps * c.control_period))
+    timing: dict = {}
+    cmujoco_episodes.run(spec, 0, np.arange(episodes), processes, timing=timing)
+    return timing
   from eval import baseline_cmujoco
   env = env_for(spec)
   keys = rollout.episode_keys(0, np.arange(episodes))
@@ -167,7 +178,8 @@ def _write(out: str, report: dict) -> None:
 
 
 def format_table(rep: dict) -> str:
-  lines = [f"workload {rep['workload']} on {rep['device']} ({rep['host']['cpus']} CPU cores)",
+  drive = rep.get("extra", {}).get("env.drive", "kinematic")
+  lines = [f"workload {rep['workload']}, {drive} drive, on {rep['device']} ({rep['host']['cpus']} CPU cores)",
            f"{'backend':>8} {'batch':>8} {'compile s':>9} {'episode ctrl/s':>15} {'batch ctrl/s':>14} "
            f"{'physics/s':>13} {'episodes/s':>10} {'kB/world':>9} {'x C MuJoCo':>10}"]
   for r in rep["rollout"]:

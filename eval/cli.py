@@ -63,6 +63,8 @@ def _parser() -> argparse.ArgumentParser:
   p.add_argument("--baseline-episodes", type=int, default=None, help="C MuJoCo episodes (0: skip)")
   p.add_argument("--baseline-steps", type=int, default=100, help="control steps per baseline episode")
   p.add_argument("--time-limit", type=float, default=None, help="episode limit [s] (default 60)")
+  p.add_argument("--drive", default="kinematic", choices=("kinematic", "wheeled"),
+                 help="wheeled: MJX backend only; the baseline is C MuJoCo on the wheeled model")
   p.add_argument("--out", default="results/bench/bench.json")
   p.add_argument("--quiet", action="store_true")
 
@@ -188,6 +190,10 @@ def _cmd_bench(a) -> int:
       [4096, 65536, 262144] if gpu else [256])
   base_eps = a.baseline_episodes if a.baseline_episodes is not None else (64 if gpu else 4)
   extra = {} if a.time_limit is None else {"env.time_limit": a.time_limit}
+  if a.drive == "wheeled":
+    if backends != ["mjx"]:
+      raise ConfigError("--backends: the wheeled drive runs on the mjx backend only (--backends mjx)")
+    extra["env.drive"] = "wheeled"
   rep = bench.run(a.workload, backends, sizes, lidar, base_eps, a.baseline_steps, a.out, extra,
                   log=(lambda *x: None) if a.quiet else (lambda m: print(m, file=sys.stderr)))
   print(bench.format_table(rep))

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import os
+import time
 
 import mujoco
 import numpy as np
@@ -134,22 +135,30 @@ def _episode(m, d, drv, robot, w, params, cfg):
     ranges = scan()
 
 
+def _drive_constants(wd) -> dict:
+  """What the episode loop needs of a WheeledDrive, as numpy: the workers
+  get these and the pickled MjModel, and never touch JAX (on a GPU host, a
+  JAX backend per worker process would each claim device memory)."""
+  return {"ids": tuple(np.asarray(i) for i in wd._ids), "rest_quat": np.asarray(wd.rest_quat),
+          "rest_z": float(wd.rest_z), "left": np.asarray(wd.wheel_left),
+          "kv": np.asarray(wd._kv, np.float64), "tmax": np.asarray(wd._tmax, np.float64),
+          "rolling_radius": float(wd.rolling_radius), "track_eff": float(wd.track_eff),
+          "wheel_speed_max": float(wd.wheel_speed_max), "dof": np.asarray(wd.wheel_dof_adr),
+          "act": np.asarray(wd.wheel_actuator_ids)}
+
+
 def _worker(args):
-  robot, asset, nb, npil, worlds, params, cfg = args
-  from mjx_env.wheeled_drive import WheeledDrive
-  wd = WheeledDrive(robot, nb, npil, cfg["dt"], asset=asset)
-  m = wd.mj_model
+  m, drv, robot, worlds, params, cfg = args
   d = mujoco.MjData(m)
-  drv = {"ids": wd._ids, "rest_quat": np.asarray(wd.rest_quat), "rest_z": wd.rest_z,
-         "left": np.asarray(wd.wheel_left), "kv": np.asarray(wd._kv, np.float64),
-         "tmax": np.asarray(wd._tmax, np.float64), "rolling_radius": wd.rolling_radius,
-         "track_eff": wd.track_eff, "wheel_speed_max": wd.wheel_speed_max,
-         "dof": np.asarray(wd.wheel_dof_adr), "act": np.asarray(wd.wheel_actuator_ids)}
   return [_episode(m, d, drv, robot, w, params, cfg) for w in worlds]
 
 
-def run(spec, seed: int, episodes, processes: int | None = None) -> dict:
-  """Reference records (numpy columns) of the given episode indices."""
+def run(spec, seed: int, episodes, processes: int | None = None, timing: dict | None = None) -> dict:
+  """Reference records (numpy columns) of the given episode indices.
+
+  With `timing` (a dict, filled in): the pool is warmed up on one short
+  episode per process first, and the timed section is the episode loop
+  alone (processes started, models built), as in baseline_cmujoco."""
   import jax
   from eval import rollout
   from eval.evaluation import env_for
@@ -167,12 +176,23 @@ def run(spec, seed: int, episodes, processes: int | None = None) -> dict:
          "stuck_speed": float(c.stuck_speed), "stuck_time": float(c.stuck_time)}
   processes = processes or os.cpu_count()
   chunks = [worlds[i::processes] for i in range(processes)]
-  sc = spec.scenario_config
-  args = [(env.robot, env.drive.asset, sc.num_boxes, sc.num_pillars, ch, params, cfg) for ch in chunks if ch]
+  drv = _drive_constants(env.drive)
+  args = [(env.drive.mj_model, drv, env.robot, ch, params, cfg) for ch in chunks if ch]
   with mp.get_context("spawn").Pool(len(args)) as pool:
+    if timing is not None:
+      warm = dict(cfg, time_limit=c.control_period)
+      pool.map(_worker, [a[:3] + (a[3][:1], params, warm) for a in args])
+    t0 = time.perf_counter()
     parts = pool.map(_worker, args)
+    wall = time.perf_counter() - t0
   recs = [None] * len(worlds)
   for i, part in enumerate(parts):
     for j, r in enumerate(part):
       recs[i + j * processes] = r
-  return {k: np.asarray([r[k] for r in recs]) for k in recs[0]} | {"episode": np.asarray(episodes)}
+  out = {k: np.asarray([r[k] for r in recs]) for k in recs[0]} | {"episode": np.asarray(episodes)}
+  if timing is not None:
+    steps = int(np.sum(np.ceil(out["duration_s"] / c.control_period - 1e-6)))
+    timing.update(processes=len(args), episodes=len(worlds), control_steps=steps, wall_s=wall,
+                  control_steps_per_s=steps / wall, physics_steps_per_s=steps * c.substeps / wall,
+                  lidar_rays_per_s=steps * env.robot.lidar.num_rays / wall)
+  return out

@@ -4,6 +4,7 @@
   python -m eval.tables backend_agreement --num-episodes 2000 --out docs/results
   python -m eval.tables rosbot_controllers --num-episodes 1000 --out docs/results
   python -m eval.tables control_period --num-episodes 1000 --out docs/results
+  python -m eval.tables drives --num-episodes 1000 --out docs/results
 
 Each writes NAME.json (every summary, with versions and device) and NAME.md
 (the table). Rates are 95% Wilson intervals over the episodes.
@@ -145,7 +146,7 @@ def _causes(sc, episodes, seed, recs):
 
 def main(argv=None):
   ap = argparse.ArgumentParser(prog="python -m eval.tables")
-  ap.add_argument("name", choices=sorted(TABLES) + ["backend_agreement"])
+  ap.add_argument("name", choices=sorted(TABLES) + ["backend_agreement", "drives"])
   ap.add_argument("--num-episodes", type=int, default=1000)
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--batch-size", type=int, default=None)
@@ -156,8 +157,57 @@ def main(argv=None):
   print(f"{a.name} on {jax.devices()[0]}", file=sys.stderr)
   if a.name == "backend_agreement":
     print(backend_agreement(a.num_episodes, a.seed, a.out, a.batch_size))
+  elif a.name == "drives":
+    print(drives(a.num_episodes, a.seed, a.out, a.batch_size))
   else:
     print(run_table(a.name, a.num_episodes, a.seed, a.out, a.batch_size, tuple(a.only)))
+
+
+def drives(n: int, seed: int, out: str, batch_size: int | None) -> str:
+  """Kinematic vs wheeled drive (paired, MJX) and the wheeled drive in MJX vs
+  C MuJoCo (paired), state_machine on clutter, TurtleBot3."""
+  from eval import cmujoco_episodes
+  recs, timing = {}, {}
+  for drive in ("kinematic", "wheeled"):
+    spec = config_lib.resolve("clutter", "state_machine", None, {"env.drive": drive})
+    t = time.perf_counter()
+    recs[drive], _ = evaluation.run_episodes(spec, np.arange(n), seed, batch_size, solvable=False)
+    timing[drive] = time.perf_counter() - t
+    print(f"{drive}: {timing[drive]:.0f} s", file=sys.stderr, flush=True)
+  spec = config_lib.resolve("clutter", "state_machine", None, {"env.drive": "wheeled"})
+  t = time.perf_counter()
+  recs["cmujoco"] = cmujoco_episodes.run(spec, seed, np.arange(n))
+  timing["cmujoco"] = time.perf_counter() - t
+  print(f"C MuJoCo: {timing['cmujoco']:.0f} s", file=sys.stderr, flush=True)
+  rep = {"num_episodes": n, "seed": seed, "timing_s": timing, "versions": results.versions(), "pairs": {}}
+  lines = [f"<!-- python -m eval.tables drives --num-episodes {n} --seed {seed} "
+           f"({rep['versions']['device']}, jax {rep['versions']['jax']}) -->",
+           "| A vs B | outcome | rate A | rate B | A - B [95%] | McNemar p | agreement |",
+           "|---|---|---|---|---|---|---|"]
+  for a, b in (("kinematic", "wheeled"), ("wheeled", "cmujoco")):
+    oa, ob = recs[a]["outcome"], recs[b]["outcome"]
+    pair = {"agreement": float(np.mean(oa == ob))}
+    for code, name in ((1, "collision"), (2, "success"), (3, "stuck"), (4, "timeout")):
+      d = statistics.paired_difference(oa == code, ob == code)
+      pair[name] = d
+      lines.append(f"| {a} vs {b} | {name} | {d['rate_a']:.3f} | {d['rate_b']:.3f} | {d['diff']:+.3f} "
+                   f"[{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}] | {d['mcnemar_p']:.3g} | "
+                   f"{pair['agreement']:.3f} |")
+    ta, tb = recs[a]["time_to_goal_s"], recs[b]["time_to_goal_s"]
+    ok = np.isfinite(ta) & np.isfinite(tb)
+    pair["time_to_goal_difference"] = statistics.bootstrap_mean_ci(ta[ok] - tb[ok], seed=seed)
+    diff = np.flatnonzero(oa != ob)
+    pair["disagreements"] = [{"episode": int(recs[a]["episode"][i]), f"outcome_{a}": OUTCOMES[int(oa[i])],
+                              f"outcome_{b}": OUTCOMES[int(ob[i])],
+                              f"duration_{a}_s": float(recs[a]["duration_s"][i]),
+                              f"duration_{b}_s": float(recs[b]["duration_s"][i])} for i in diff]
+    rep["pairs"][f"{a}_vs_{b}"] = pair
+  for k in ("kinematic", "wheeled"):
+    rep[f"time_to_goal_{k}"] = statistics.bootstrap_mean_ci(recs[k]["time_to_goal_s"], seed=seed)
+  results.write_json(os.path.join(out, "drives.json"), rep)
+  text = "\n".join(lines) + "\n"
+  results.atomic_write(os.path.join(out, "drives.md"), lambda p: open(p, "w").write(text))
+  return text
 
 
 if __name__ == "__main__":
