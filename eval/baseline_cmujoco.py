@@ -59,8 +59,6 @@ class _StateMachine:
 def _worker(args):
   (robot, nb, npil, dt, substeps, steps, worlds, params) = args
   m = mjcf.simulation_model(robot, nb, npil, dt)
-  box_g, pil_g = mjcf.slot_geom_ids(m, nb, npil)
-  box_m, pil_m = mjcf.slot_mocap_ids(m, nb, npil)
   d = mujoco.MjData(m)
   lidar = robot.lidar
   site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "lidar")
@@ -73,14 +71,7 @@ def _worker(args):
   fmax = 4.0 * mass * np.array([robot.a_max + robot.v_max * robot.w_max] * 2 + [robot.alpha_max])
   control_steps = 0
   for w in worlds:
-    mjcf.set_slot_sizes(m, w["box_half"], w["pillar_radius"])
-    mujoco.mj_resetData(m, d)
-    d.mocap_pos[box_m, :2] = w["box_pos"]
-    d.mocap_pos[box_m, 2] = mjcf.PROXY_Z
-    d.mocap_quat[box_m] = np.stack([np.cos(w["box_yaw"] / 2), 0 * w["box_yaw"], 0 * w["box_yaw"],
-                                    np.sin(w["box_yaw"] / 2)], -1)
-    d.mocap_pos[pil_m, :2] = w["pillar_pos"]
-    d.mocap_pos[pil_m, 2] = mjcf.PROXY_Z
+    mjcf.load_world(m, d, w)
     d.qpos[:3] = w["start"]
     sm = _StateMachine(params)
     tw = np.zeros(2)

@@ -53,15 +53,7 @@ def _yaw(q):
 
 def _episode(m, d, drv, robot, w, params, cfg):
   dt, k = cfg["dt"], cfg["substeps"]
-  box_g, pil_g, box_m, pil_m = drv["ids"]
-  mjcf.set_slot_sizes(m, w["box_half"], w["pillar_radius"])
-  mujoco.mj_resetData(m, d)
-  d.mocap_pos[box_m, :2] = w["box_pos"]
-  d.mocap_pos[box_m, 2] = mjcf.PROXY_Z
-  d.mocap_quat[box_m] = np.stack([np.cos(w["box_yaw"] / 2), 0 * w["box_yaw"], 0 * w["box_yaw"],
-                                  np.sin(w["box_yaw"] / 2)], -1)
-  d.mocap_pos[pil_m, :2] = w["pillar_pos"]
-  d.mocap_pos[pil_m, 2] = mjcf.PROXY_Z
+  mjcf.load_world(m, d, w)
   sx, sy, syaw = (float(v) for v in w["start"])
   qy = np.array([math.cos(syaw / 2), 0, 0, math.sin(syaw / 2)])
   q = np.zeros(4)
@@ -139,7 +131,7 @@ def _drive_constants(wd) -> dict:
   """What the episode loop needs of a WheeledDrive, as numpy: the workers
   get these and the pickled MjModel, and never touch JAX (on a GPU host, a
   JAX backend per worker process would each claim device memory)."""
-  return {"ids": tuple(np.asarray(i) for i in wd._ids), "rest_quat": np.asarray(wd.rest_quat),
+  return {"rest_quat": np.asarray(wd.rest_quat),
           "rest_z": float(wd.rest_z), "left": np.asarray(wd.wheel_left),
           "kv": np.asarray(wd._kv, np.float64), "tmax": np.asarray(wd._tmax, np.float64),
           "rolling_radius": float(wd.rolling_radius), "track_eff": float(wd.track_eff),

@@ -92,6 +92,21 @@ def set_slot_sizes(m: mujoco.MjModel, box_half, pillar_radius) -> None:
     m.bvh_aabb[m.body_bvhadr[b]] = m.geom_aabb[g]
 
 
+def load_world(m: mujoco.MjModel, d: mujoco.MjData, w: dict) -> None:
+  """Resets `d` and puts one world (numpy leaves, unbatched) into a C MuJoCo
+  simulation model: sizes and bounding volumes into `m`, obstacle poses into
+  the mocap bodies. The robot's pose is the caller's."""
+  box_m, pil_m = slot_mocap_ids(m, len(w["box_half"]), len(w["pillar_radius"]))
+  set_slot_sizes(m, w["box_half"], w["pillar_radius"])
+  mujoco.mj_resetData(m, d)
+  yaw = np.asarray(w["box_yaw"])
+  d.mocap_pos[box_m, :2] = w["box_pos"]
+  d.mocap_pos[box_m, 2] = PROXY_Z
+  d.mocap_quat[box_m] = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], -1)
+  d.mocap_pos[pil_m, :2] = w["pillar_pos"]
+  d.mocap_pos[pil_m, 2] = PROXY_Z
+
+
 def export_world(world, robot: robots.RobotSpec, t: float = 0.0) -> str:
   """Standalone MJCF (a string) of one world (numpy leaves, unbatched) with the
   robot at its start pose. Obstacles are static geoms of their true shape."""
