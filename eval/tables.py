@@ -5,6 +5,7 @@
   python -m eval.tables rosbot_controllers --num-episodes 1000 --out docs/results
   python -m eval.tables control_period --num-episodes 1000 --out docs/results
   python -m eval.tables drives --num-episodes 1000 --out docs/results
+  python -m eval.tables physics_settings --num-episodes 500 --out docs/results
 
 Each writes NAME.json (every summary, with versions and device) and NAME.md
 (the table). Rates are 95% Wilson intervals over the episodes.
@@ -146,7 +147,7 @@ def _causes(sc, episodes, seed, recs):
 
 def main(argv=None):
   ap = argparse.ArgumentParser(prog="python -m eval.tables")
-  ap.add_argument("name", choices=sorted(TABLES) + ["backend_agreement", "drives"])
+  ap.add_argument("name", choices=sorted(TABLES) + ["backend_agreement", "drives", "physics_settings"])
   ap.add_argument("--num-episodes", type=int, default=1000)
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--batch-size", type=int, default=None)
@@ -159,6 +160,8 @@ def main(argv=None):
     print(backend_agreement(a.num_episodes, a.seed, a.out, a.batch_size))
   elif a.name == "drives":
     print(drives(a.num_episodes, a.seed, a.out, a.batch_size))
+  elif a.name == "physics_settings":
+    print(physics_settings(a.num_episodes, a.seed, a.out, a.batch_size))
   else:
     print(run_table(a.name, a.num_episodes, a.seed, a.out, a.batch_size, tuple(a.only)))
 
@@ -207,6 +210,59 @@ def drives(n: int, seed: int, out: str, batch_size: int | None) -> str:
   results.write_json(os.path.join(out, "drives.json"), rep)
   text = "\n".join(lines) + "\n"
   results.atomic_write(os.path.join(out, "drives.md"), lambda p: open(p, "w").write(text))
+  return text
+
+
+PHYSICS_VARIANTS = (("dt 0.01, iterations 8 (default)", {}),
+                    ("dt 0.01, iterations 2", {"env.solver_iterations": 2}),
+                    ("dt 0.01, iterations 1", {"env.solver_iterations": 1}),
+                    ("dt 0.02, iterations 8", {"env.physics_dt": 0.02}),
+                    ("dt 0.05, iterations 8", {"env.physics_dt": 0.05}))
+PHYSICS_WORKLOADS = (("clutter", "state_machine", "turtlebot3_burger"),
+                     ("clutter", "rosbot_ranges", "rosbot2"))
+
+
+def physics_settings(n: int, seed: int, out: str, batch_size: int | None) -> str:
+  """Outcomes of coarser physics (larger dt, fewer solver iterations) paired
+  against the default on the same worlds, and their cost on the bench
+  workload (clutter-24, batch 64, 10 s episodes, warm)."""
+  from eval import bench
+  rep = {"num_episodes": n, "seed": seed, "versions": results.versions(), "workloads": {}, "cost": []}
+  lines = [f"<!-- python -m eval.tables physics_settings --num-episodes {n} --seed {seed} "
+           f"({rep['versions']['device']}, jax {rep['versions']['jax']}) -->",
+           "| workload | physics | success | collision | stuck | success vs default [95%] | "
+           "collision vs default [95%] | same outcome |", "|---|---|---|---|---|---|---|---|"]
+  for scenario, policy, robot in PHYSICS_WORKLOADS:
+    ref, rows = None, {}
+    for label, sets in PHYSICS_VARIANTS:
+      spec = config_lib.resolve(scenario, policy, robot, sets)
+      rec, _ = evaluation.run_episodes(spec, np.arange(n), seed, batch_size, solvable=False)
+      ref = rec if ref is None else ref
+      o, o0 = rec["outcome"], ref["outcome"]
+      ds = statistics.paired_difference(o == 2, o0 == 2)
+      dc = statistics.paired_difference(o == 1, o0 == 1)
+      rows[label] = {"sets": sets, "success": ds, "collision": dc, "agreement": float(np.mean(o == o0)),
+                     "stuck_rate": float(np.mean(o == 3)),
+                     "min_clearance_mean": float(np.mean(rec["min_clearance_m"]))}
+      lines.append(f"| {policy} / {robot} | {label} | {ds['rate_a']:.3f} | {dc['rate_a']:.3f} | "
+                   f"{np.mean(o == 3):.3f} | {ds['diff']:+.3f} [{ds['ci95'][0]:+.3f}, {ds['ci95'][1]:+.3f}] | "
+                   f"{dc['diff']:+.3f} [{dc['ci95'][0]:+.3f}, {dc['ci95'][1]:+.3f}] | "
+                   f"{np.mean(o == o0):.3f} |")
+      print(lines[-1], file=sys.stderr, flush=True)
+    rep["workloads"][f"{scenario}/{policy}/{robot}"] = rows
+  lines += ["", "| physics | episode ctrl steps/s (clutter-24, batch 64) | cost vs default |", "|---|---|---|"]
+  base = None
+  for label, sets in PHYSICS_VARIANTS:
+    row = bench.rollout_row(bench.spec_for("clutter-24", "mjx", {**sets, "env.time_limit": 10.0}), 64, reps=3)
+    base = base or row["episode_control_steps_per_s"]
+    row["label"] = label
+    rep["cost"].append(row)
+    lines.append(f"| {label} | {row['episode_control_steps_per_s']:,.0f} | "
+                 f"{base / row['episode_control_steps_per_s']:.2f}x |")
+    print(lines[-1], file=sys.stderr, flush=True)
+  results.write_json(os.path.join(out, "physics_settings.json"), rep)
+  text = "\n".join(lines) + "\n"
+  results.atomic_write(os.path.join(out, "physics_settings.md"), lambda p: open(p, "w").write(text))
   return text
 
 

@@ -49,6 +49,8 @@ class EnvConfig:
   backend: str = S("mjx", choices=("mjx", "planar"),
                    doc="physics: MJX (reference) or the plain-JAX planar backend (kinematic drive)")
   physics_dt: float = S(0.01, lo=1e-4, hi=0.05, doc="physics step [s]")
+  solver_iterations: int = S(8, lo=1, hi=100,
+                             doc="MJX constraint solver iterations (kinematic drive on the mjx backend)")
   control_period: float = S(0.1, lo=1e-3, hi=10.0, doc="sense-and-act period [s], a multiple of physics_dt")
   time_limit: float = S(60.0, lo=0.1, hi=3600.0, doc="episode time limit [s]")
   terminate_on_collision: bool = S(False, doc="end the episode at the first contact")
@@ -82,6 +84,9 @@ class EnvConfig:
     k = self.control_period / self.physics_dt
     struct.require(not (self.drive == "wheeled" and self.backend == "planar"),
                    f"{prefix}drive=wheeled needs {prefix}backend=mjx (the planar backend is kinematic)")
+    struct.require(self.solver_iterations == 8 or (self.drive == "kinematic" and self.backend == "mjx"),
+                   f"{prefix}solver_iterations applies to the kinematic drive on the mjx backend only "
+                   f"(the planar backend has no solver; the wheeled drive fixes its own)")
     struct.require(abs(k - round(k)) < 1e-6 and round(k) >= 1,
                    f"{prefix}control_period={self.control_period} must be a positive multiple of "
                    f"{prefix}physics_dt={self.physics_dt}")
@@ -184,11 +189,13 @@ class NavEnv(brax_base.Env):
     self.normalize_action = normalize_action
     self.obs_bins = obs_bins
     sc = self.scenario_config
+    args = (self.robot, sc.num_boxes, sc.num_pillars, self.config.physics_dt)
     if self.config.drive == "wheeled":
-      drive_cls = WheeledDrive
+      self.drive = WheeledDrive(*args)
+    elif self.config.backend == "planar":
+      self.drive = PlanarDrive(*args)
     else:
-      drive_cls = PlanarDrive if self.config.backend == "planar" else KinematicDrive
-    self.drive = drive_cls(self.robot, sc.num_boxes, sc.num_pillars, self.config.physics_dt)
+      self.drive = KinematicDrive(*args, iterations=self.config.solver_iterations)
 
   # ---- brax Env interface -------------------------------------------------
   @property

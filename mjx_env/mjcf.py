@@ -42,12 +42,12 @@ def _slot_bodies(spec: mujoco.MjSpec, num_boxes: int, num_pillars: int) -> None:
 
 
 def simulation_model(robot: robots.RobotSpec, num_boxes: int, num_pillars: int,
-                     dt: float) -> mujoco.MjModel:
+                     dt: float, iterations: int = 8) -> mujoco.MjModel:
   """The one model every world of a batch shares."""
   spec = robots.load_asset(robot.asset)
   spec.option.timestep = dt
   spec.option.gravity = [0.0, 0.0, 0.0]   # planar base: no vertical dof
-  spec.option.iterations = 8              # frictionless contacts of one sphere converge in 1-3
+  spec.option.iterations = iterations     # frictionless contacts of one sphere converge in 1-3
   spec.option.ls_iterations = 8
   _slot_bodies(spec, num_boxes, num_pillars)
   try:

@@ -96,6 +96,7 @@ BAD = [
     (["eval", "--set", "env.time_limit=-5"], "time_limit"),
     (["eval", "--set", "scenario.max_boxes=2", "--set", "scenario.boxes_max=5"], "max_boxes"),
     (["export", "--episode", "-1"], "episode"),
+    (["eval", "--set", "env.solver_iterations=2", "--set", "env.backend=planar"], "solver_iterations"),
     (["bench", "--drive", "wheeled", "--backends", "mjx,planar"], "backends"),
     (["bench", "--backends", "gpu"], "backends"),
 ]
