@@ -199,3 +199,11 @@ def test_brax_env_interface():
   ws = jax.jit(wrapped.step)(ws, jnp.zeros((2, 2)))
   assert ws.obs.shape == (2, env.observation_size)
   assert np.all(np.isfinite(np.asarray(ws.obs)))
+
+
+def test_solver_iterations_reach_the_model():
+  """env.solver_iterations is the MJX solver's cap (docs: BENCHMARKS.md,
+  coarser physics); the default stays 8."""
+  assert _env().drive.mj_model.opt.iterations == 8
+  env = _env(solver_iterations=2)
+  assert env.drive.mj_model.opt.iterations == 2 and int(env.drive.model.opt.iterations) == 2
