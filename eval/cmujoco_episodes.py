@@ -24,6 +24,7 @@ import numpy as np
 
 from eval.baseline_cmujoco import _StateMachine
 from mjx_env import mjcf
+from mjx_env.struct import ConfigError
 from mjx_env.env import COLLISION, STUCK, SUCCESS, TIMEOUT
 
 
@@ -154,16 +155,24 @@ def run(spec, seed: int, episodes, processes: int | None = None, timing: dict | 
   import jax
   from eval import rollout
   from eval.evaluation import env_for
+  c = spec.env_config
+  noisy = [f for f in ("lidar_sigma_abs", "lidar_sigma_rel", "lidar_dropout", "lidar_angle_offset")
+           if getattr(c, f) != 0]
+  if spec.policy != "state_machine" or c.drive != "wheeled" or c.backend != "mjx" or noisy:
+    raise ConfigError("the C MuJoCo reference runs state_machine on the wheeled mjx drive without "
+                      f"lidar noise (got policy={spec.policy}, drive={c.drive}, backend={c.backend}"
+                      + (f", {', '.join(noisy)} set" if noisy else "") + ")")
   env = env_for(spec)
   keys = rollout.episode_keys(seed, np.asarray(episodes))
   ws = jax.jit(jax.vmap(lambda k: env.generate_world(jax.random.split(k, 3)[0])))(keys)
   ws = jax.tree.map(np.asarray, ws)
   worlds = [{k: getattr(ws, k)[i].astype(np.float64) if getattr(ws, k).dtype.kind == "f"
              else getattr(ws, k)[i] for k in vars(ws)} for i in range(len(episodes))]
+  if any(np.any(w["box_pos_to"] != w["box_pos"]) for w in worlds):
+    raise ConfigError(f"the C MuJoCo reference has no moving obstacles (scenario {spec.scenario})")
   p = spec.params
   params = {k: float(getattr(p, k)) for k in ("r_safe", "r_turn", "r_stop", "beta", "v_max", "w_max",
                                               "r_robot")}
-  c = spec.env_config
   cfg = {"dt": c.physics_dt, "substeps": c.substeps, "time_limit": c.time_limit,
          "stuck_speed": float(c.stuck_speed), "stuck_time": float(c.stuck_time)}
   processes = processes or os.cpu_count()
