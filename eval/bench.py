@@ -52,10 +52,15 @@ def _peak_bytes() -> int | None:
   return None if not st else st.get("peak_bytes_in_use")
 
 
-def rollout_row(spec: config_lib.RunSpec, batch: int, reps: int = 1) -> dict:
+def rollout_row(spec: config_lib.RunSpec, batch: int, reps: int = 1, devices: int = 1) -> dict:
+  """One timed row; with `devices` > 1 the batch is sharded over the first
+  `devices` local devices (eval's shard_worlds)."""
+  from eval.evaluation import shard_worlds
   env = env_for(spec)
   run = rollout.make_runner(env, policies.get(spec.policy))
   keys = rollout.episode_keys(0, np.arange(batch))
+  if devices > 1:
+    keys = shard_worlds(keys, jax.local_devices()[:devices])
   t0 = time.perf_counter()
   rec = jax.block_until_ready(run(spec.params, keys, spec.scenario_config, spec.env_config))
   first = time.perf_counter() - t0
@@ -71,12 +76,13 @@ def rollout_row(spec: config_lib.RunSpec, batch: int, reps: int = 1) -> dict:
   batch_steps = float(batch * np.ceil(dur.max() / cp / rollout.CHUNK) * rollout.CHUNK)
   sub = spec.env_config.substeps
   peak = _peak_bytes()
-  return {"backend": spec.env_config.backend, "batch": batch, "compile_s": first - wall,
+  return {"backend": spec.env_config.backend, "batch": batch, "devices": devices, "compile_s": first - wall,
           "wall_s": wall, "episode_control_steps_per_s": useful / wall,
           "batch_control_steps_per_s": batch_steps / wall,
           "physics_steps_per_s": useful * sub / wall, "episodes_per_s": batch / wall,
           "peak_bytes": peak, "peak_bytes_per_world": None if peak is None else peak / batch,
-          "outcomes": np.bincount(np.asarray(rec["outcome"]), minlength=5).tolist()}
+          "outcomes": np.bincount(np.asarray(rec["outcome"]), minlength=5).tolist(),
+          "_outcome": np.asarray(rec["outcome"])}
 
 
 def lidar_row(spec: config_lib.RunSpec, batch: int, reps: int = 5) -> dict:
@@ -132,27 +138,51 @@ def baseline(spec: config_lib.RunSpec, episodes: int, control_steps: int, proces
 
 
 def run(workload: str, backends, batch_sizes, lidar_batches, baseline_episodes: int,
-        baseline_steps: int, out: str | None, extra: dict | None = None, log=print) -> dict:
+        baseline_steps: int, out: str | None, extra: dict | None = None, log=print,
+        devices=None) -> dict:
+  """`devices` (a list of device counts, e.g. [1, 2, 4]): a scaling run;
+  batch_sizes are then per device, each row's batch is size x devices, and
+  a row records its scaling efficiency against the 1-device row and whether
+  its first `size` episodes end exactly as on one device."""
   dev = jax.devices()[0]
   report = {"workload": workload, "config": WORKLOADS[workload], "extra": extra or {},
             "device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}", "num_devices": jax.device_count(),
             "host": {"cpus": os.cpu_count(), "machine": platform.machine()},
             "versions": results.versions(), "rollout": [], "lidar": [], "baseline": None}
+  counts = list(devices) if devices else [1]
   for be in backends:
     spec = spec_for(workload, be, extra)
+    one = {}   # per-device size -> the 1-device row
     for b in batch_sizes:
-      try:
-        row = rollout_row(spec, b)
-      except Exception as e:  # out of memory at the largest sizes: record and stop growing
-        report["rollout"].append({"backend": be, "batch": b, "error": str(e).splitlines()[0][:200]})
-        log(f"{be} batch {b}: failed ({str(e).splitlines()[0][:120]})")
-        break
-      report["rollout"].append(row)
-      if out:
-        _write(out, report)
-      log(f"{be:>7} batch {b:>7}: {row['episode_control_steps_per_s']:>12,.0f} episode ctrl steps/s, "
-          f"{row['batch_control_steps_per_s']:>12,.0f} batch ctrl steps/s, compile {row['compile_s']:.1f} s"
-          + (f", {row['peak_bytes_per_world'] / 1e3:.1f} kB/world" if row["peak_bytes_per_world"] else ""))
+      for n in counts:
+        batch = b * n if devices else b
+        try:
+          row = rollout_row(spec, batch, devices=n)
+        except Exception as e:  # out of memory at the largest sizes: record and stop growing
+          report["rollout"].append({"backend": be, "batch": batch, "devices": n,
+                                    "error": str(e).splitlines()[0][:200]})
+          log(f"{be} batch {batch}: failed ({str(e).splitlines()[0][:120]})")
+          break
+        outcome = row.pop("_outcome")
+        if n == 1:
+          one[b] = (row, outcome)
+        elif b in one:
+          ref, ref_outcome = one[b]
+          row["scaling_efficiency"] = (row["episode_control_steps_per_s"]
+                                       / (n * ref["episode_control_steps_per_s"]))
+          row["outcomes_match_one_device"] = bool(np.array_equal(outcome[:len(ref_outcome)], ref_outcome))
+        report["rollout"].append(row)
+        if out:
+          _write(out, report)
+        log(f"{be:>7} batch {batch:>7} on {n} device(s): {row['episode_control_steps_per_s']:>12,.0f} "
+            f"episode ctrl steps/s, {row['batch_control_steps_per_s']:>12,.0f} batch ctrl steps/s, "
+            f"compile {row['compile_s']:.1f} s"
+            + (f", {row['peak_bytes_per_world'] / 1e3:.1f} kB/world" if row["peak_bytes_per_world"] else "")
+            + (f", efficiency {row['scaling_efficiency']:.2f}, outcomes match 1 device: "
+               f"{row['outcomes_match_one_device']}" if "scaling_efficiency" in row else ""))
+      else:
+        continue
+      break
   spec = spec_for(workload, "mjx", extra)
   for b in lidar_batches:
     row = lidar_row(spec, b)
@@ -188,9 +218,15 @@ def format_table(rep: dict) -> str:
       continue
     kb = f"{r['peak_bytes_per_world'] / 1e3:.1f}" if r.get("peak_bytes_per_world") else "-"
     sp = f"{r['speedup_vs_cmujoco']:.1f}" if "speedup_vs_cmujoco" in r else "-"
+    scale = ""
+    if r.get("devices", 1) > 1 or any(x.get("devices", 1) > 1 for x in rep["rollout"]):
+      scale = f"  devices {r.get('devices', 1)}"
+      if "scaling_efficiency" in r:
+        scale += (f", efficiency {r['scaling_efficiency']:.2f}, "
+                  f"outcomes {'=' if r['outcomes_match_one_device'] else '!='} 1 device")
     lines.append(f"{r['backend']:>8} {r['batch']:>8} {r['compile_s']:>9.1f} "
                  f"{r['episode_control_steps_per_s']:>15,.0f} {r['batch_control_steps_per_s']:>14,.0f} "
-                 f"{r['physics_steps_per_s']:>13,.0f} {r['episodes_per_s']:>10.1f} {kb:>9} {sp:>10}")
+                 f"{r['physics_steps_per_s']:>13,.0f} {r['episodes_per_s']:>10.1f} {kb:>9} {sp:>10}{scale}")
   for r in rep["lidar"]:
     lines.append(f"lidar batch {r['batch']}: {r['rays_per_s']:.3e} rays/s, "
                  f"{r['ray_primitive_tests_per_s']:.3e} ray-primitive tests/s")

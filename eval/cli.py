@@ -63,6 +63,9 @@ def _parser() -> argparse.ArgumentParser:
   p.add_argument("--baseline-episodes", type=int, default=None, help="C MuJoCo episodes (0: skip)")
   p.add_argument("--baseline-steps", type=int, default=100, help="control steps per baseline episode")
   p.add_argument("--time-limit", type=float, default=None, help="episode limit [s] (default 60)")
+  p.add_argument("--devices", default=None,
+                 help="comma list of device counts for a scaling run (e.g. 1,2,4,8); batch sizes are "
+                      "then per device")
   p.add_argument("--drive", default="kinematic", choices=("kinematic", "wheeled"),
                  help="wheeled: MJX backend only; the baseline is C MuJoCo on the wheeled model")
   p.add_argument("--out", default="results/bench/bench.json")
@@ -194,8 +197,15 @@ def _cmd_bench(a) -> int:
     if backends != ["mjx"]:
       raise ConfigError("--backends: the wheeled drive runs on the mjx backend only (--backends mjx)")
     extra["env.drive"] = "wheeled"
+  devices = None
+  if a.devices:
+    devices = _ints(a.devices, "devices")
+    have = jax.local_device_count()
+    if max(devices) > have:
+      raise ConfigError(f"--devices: {max(devices)} requested, this host has {have} local device(s)")
   rep = bench.run(a.workload, backends, sizes, lidar, base_eps, a.baseline_steps, a.out, extra,
-                  log=(lambda *x: None) if a.quiet else (lambda m: print(m, file=sys.stderr)))
+                  log=(lambda *x: None) if a.quiet else (lambda m: print(m, file=sys.stderr)),
+                  devices=devices)
   print(bench.format_table(rep))
   print(f"wrote {a.out}")
   return 0

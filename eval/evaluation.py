@@ -56,12 +56,13 @@ def _solver(env: NavEnv, length: float, width: float, cell: float):
   return jax.jit(jax.vmap(one, in_axes=(0, None)))
 
 
-def shard_worlds(x: jax.Array) -> jax.Array:
-  """Splits the leading (world) axis over every local device, so one command
-  uses all GPUs of a host; the jitted rollout is partitioned along it (each
-  world's computation is independent; only the all-done test of the
-  while_loop reduces across devices). A single device: unchanged."""
-  devs = jax.local_devices()
+def shard_worlds(x: jax.Array, devices=None) -> jax.Array:
+  """Splits the leading (world) axis over `devices` (default: every local
+  device), so one command uses all GPUs of a host; the jitted rollout is
+  partitioned along it (each world's computation is independent; only the
+  all-done test of the while_loop reduces across devices). A single device:
+  unchanged."""
+  devs = jax.local_devices() if devices is None else list(devices)
   if len(devs) == 1:
     return x
   mesh = jax.sharding.Mesh(np.asarray(devs), ("worlds",))

@@ -99,6 +99,7 @@ BAD = [
     (["eval", "--set", "env.solver_iterations=2", "--set", "env.backend=planar"], "solver_iterations"),
     (["bench", "--drive", "wheeled", "--backends", "mjx,planar"], "backends"),
     (["bench", "--backends", "gpu"], "backends"),
+    (["bench", "--devices", "1,64"], "devices"),
 ]
 
 

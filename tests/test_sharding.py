@@ -30,3 +30,19 @@ def test_four_devices_match_one(tmp_path):
   for k in one:
     np.testing.assert_array_equal(one[k], four[k], err_msg=k)
   assert len(one["outcome"]) == 10
+
+
+def test_bench_scaling_run_on_two_devices(tmp_path):
+  """`batchnav bench --devices 1,2`: batch per device, the 2-device row has
+  its efficiency and the same outcomes as one device for the shared episodes."""
+  import json
+  out = tmp_path / "bench.json"
+  env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+  subprocess.run([sys.executable, "-m", "eval.cli", "bench", "--devices", "1,2", "--backends", "planar",
+                  "--batch-sizes", "4", "--lidar-batches", "4", "--baseline-episodes", "0",
+                  "--time-limit", "2", "--out", str(out), "--quiet"], env=env, check=True,
+                 capture_output=True)
+  rows = json.loads(out.read_text())["rollout"]
+  assert [(r["devices"], r["batch"]) for r in rows] == [(1, 4), (2, 8)]
+  assert rows[1]["outcomes_match_one_device"] is True
+  assert rows[1]["scaling_efficiency"] > 0
