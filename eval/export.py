@@ -10,7 +10,7 @@ import numpy as np
 from eval import config as config_lib
 from eval import rollout
 from eval.evaluation import env_for
-from eval.results import atomic_write, write_json
+from eval.results import write_json, write_text
 from mjx_env import mjcf, sensors
 
 
@@ -37,10 +37,7 @@ def export(spec: config_lib.RunSpec, seed: int, episode: int, out_dir: str) -> t
   env, sim = initial_state(spec, seed, episode)
   xml = mjcf.export_world(sim.world, env.robot)
   world_path = os.path.join(out_dir, "world.xml")
-  def w(tmp):
-    with open(tmp, "w") as f:
-      f.write(xml)
-  atomic_write(world_path, w)
+  write_text(world_path, xml)
   scan_path = os.path.join(out_dir, "scan.json")
   rec = scan_record(env, sim)
   rec.update(scenario=spec.scenario, robot=spec.robot, seed=seed, episode=episode)

@@ -84,12 +84,15 @@ def _jsonable(x):
   return x
 
 
-def write_json(path: str, obj) -> None:
-  text = json.dumps(_jsonable(obj), indent=2, sort_keys=False, allow_nan=False) + "\n"
+def write_text(path: str, text: str) -> None:
   def w(tmp):
     with open(tmp, "w") as f:
       f.write(text)
   atomic_write(path, w)
+
+
+def write_json(path: str, obj) -> None:
+  write_text(path, json.dumps(_jsonable(obj), indent=2, sort_keys=False, allow_nan=False) + "\n")
 
 
 def read_json(path: str):

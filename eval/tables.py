@@ -22,7 +22,7 @@ import numpy as np
 
 from eval import config as config_lib
 from eval import evaluation, results, statistics
-from mjx_env.env import OUTCOMES
+from mjx_env.env import COLLISION, OUTCOMES, STUCK, SUCCESS, TIMEOUT
 
 TABLES = {
     "memory_effect": [(sc, pol, None, {}) for sc in ("u_trap", "corner", "door", "clutter")
@@ -74,7 +74,7 @@ def run_table(name: str, n: int, seed: int, out: str, batch_size: int | None,
         "| scenario | controller | success | collision | timeout | stuck | escape | time to goal s | w reversals/min |",
         "|---|---|---|---|---|---|---|---|---|", *rows]
   text = "\n".join(md) + "\n"
-  results.atomic_write(os.path.join(out, f"{name}{suffix}.md"), lambda p: open(p, "w").write(text))
+  results.write_text(os.path.join(out, f"{name}{suffix}.md"), text)
   return text
 
 
@@ -94,7 +94,7 @@ def backend_agreement(n: int, seed: int, out: str, batch_size: int | None) -> st
       recs[be], _ = evaluation.run_episodes(spec, np.arange(n), seed, batch_size, solvable=False)
     om, op = recs["mjx"]["outcome"], recs["planar"]["outcome"]
     agree = float(np.mean(om == op))
-    d = statistics.paired_difference(om == 2, op == 2)
+    d = statistics.paired_difference(om == SUCCESS, op == SUCCESS)
     dis = np.flatnonzero(om != op)
     causes = _causes(sc, dis[:50], seed, recs)
     report["scenarios"][sc] = {"agreement": agree, "success": d, "disagreements": causes,
@@ -107,7 +107,7 @@ def backend_agreement(n: int, seed: int, out: str, batch_size: int | None) -> st
     results.write_json(os.path.join(out, "backend_agreement.json"), report)
   text = "\n".join(lines) + "\n\nDisagreeing episodes (first 50 per scenario):\n\n" + \
       "| scenario | episode | MJX | planar | cause |\n|---|---|---|---|---|\n" + "\n".join(details) + "\n"
-  results.atomic_write(os.path.join(out, "backend_agreement.md"), lambda p: open(p, "w").write(text))
+  results.write_text(os.path.join(out, "backend_agreement.md"), text)
   del policies, rollout
   return text
 
@@ -171,15 +171,15 @@ def drives(n: int, seed: int, out: str, batch_size: int | None) -> str:
   C MuJoCo (paired), state_machine on clutter, TurtleBot3."""
   from eval import cmujoco_episodes
   recs, timing = {}, {}
-  for drive in ("kinematic", "wheeled"):
-    spec = config_lib.resolve("clutter", "state_machine", None, {"env.drive": drive})
+  specs = {d: config_lib.resolve("clutter", "state_machine", None, {"env.drive": d})
+           for d in ("kinematic", "wheeled")}
+  for drive, spec in specs.items():
     t = time.perf_counter()
     recs[drive], _ = evaluation.run_episodes(spec, np.arange(n), seed, batch_size, solvable=False)
     timing[drive] = time.perf_counter() - t
     print(f"{drive}: {timing[drive]:.0f} s", file=sys.stderr, flush=True)
-  spec = config_lib.resolve("clutter", "state_machine", None, {"env.drive": "wheeled"})
   t = time.perf_counter()
-  recs["cmujoco"] = cmujoco_episodes.run(spec, seed, np.arange(n))
+  recs["cmujoco"] = cmujoco_episodes.run(specs["wheeled"], seed, np.arange(n))
   timing["cmujoco"] = time.perf_counter() - t
   print(f"C MuJoCo: {timing['cmujoco']:.0f} s", file=sys.stderr, flush=True)
   rep = {"num_episodes": n, "seed": seed, "timing_s": timing, "versions": results.versions(), "pairs": {}}
@@ -190,7 +190,8 @@ def drives(n: int, seed: int, out: str, batch_size: int | None) -> str:
   for a, b in (("kinematic", "wheeled"), ("wheeled", "cmujoco")):
     oa, ob = recs[a]["outcome"], recs[b]["outcome"]
     pair = {"agreement": float(np.mean(oa == ob))}
-    for code, name in ((1, "collision"), (2, "success"), (3, "stuck"), (4, "timeout")):
+    for code in (COLLISION, SUCCESS, STUCK, TIMEOUT):
+      name = OUTCOMES[code]
       d = statistics.paired_difference(oa == code, ob == code)
       pair[name] = d
       lines.append(f"| {a} vs {b} | {name} | {d['rate_a']:.3f} | {d['rate_b']:.3f} | {d['diff']:+.3f} "
@@ -209,7 +210,7 @@ def drives(n: int, seed: int, out: str, batch_size: int | None) -> str:
     rep[f"time_to_goal_{k}"] = statistics.bootstrap_mean_ci(recs[k]["time_to_goal_s"], seed=seed)
   results.write_json(os.path.join(out, "drives.json"), rep)
   text = "\n".join(lines) + "\n"
-  results.atomic_write(os.path.join(out, "drives.md"), lambda p: open(p, "w").write(text))
+  results.write_text(os.path.join(out, "drives.md"), text)
   return text
 
 
@@ -239,13 +240,13 @@ def physics_settings(n: int, seed: int, out: str, batch_size: int | None) -> str
       rec, _ = evaluation.run_episodes(spec, np.arange(n), seed, batch_size, solvable=False)
       ref = rec if ref is None else ref
       o, o0 = rec["outcome"], ref["outcome"]
-      ds = statistics.paired_difference(o == 2, o0 == 2)
-      dc = statistics.paired_difference(o == 1, o0 == 1)
+      ds = statistics.paired_difference(o == SUCCESS, o0 == SUCCESS)
+      dc = statistics.paired_difference(o == COLLISION, o0 == COLLISION)
       rows[label] = {"sets": sets, "success": ds, "collision": dc, "agreement": float(np.mean(o == o0)),
-                     "stuck_rate": float(np.mean(o == 3)),
+                     "stuck_rate": float(np.mean(o == STUCK)),
                      "min_clearance_mean": float(np.mean(rec["min_clearance_m"]))}
       lines.append(f"| {policy} / {robot} | {label} | {ds['rate_a']:.3f} | {dc['rate_a']:.3f} | "
-                   f"{np.mean(o == 3):.3f} | {ds['diff']:+.3f} [{ds['ci95'][0]:+.3f}, {ds['ci95'][1]:+.3f}] | "
+                   f"{np.mean(o == STUCK):.3f} | {ds['diff']:+.3f} [{ds['ci95'][0]:+.3f}, {ds['ci95'][1]:+.3f}] | "
                    f"{dc['diff']:+.3f} [{dc['ci95'][0]:+.3f}, {dc['ci95'][1]:+.3f}] | "
                    f"{np.mean(o == o0):.3f} |")
       print(lines[-1], file=sys.stderr, flush=True)
@@ -263,7 +264,7 @@ def physics_settings(n: int, seed: int, out: str, batch_size: int | None) -> str
     print(lines[-1], file=sys.stderr, flush=True)
   results.write_json(os.path.join(out, "physics_settings.json"), rep)
   text = "\n".join(lines) + "\n"
-  results.atomic_write(os.path.join(out, "physics_settings.md"), lambda p: open(p, "w").write(text))
+  results.write_text(os.path.join(out, "physics_settings.md"), text)
   return text
 
 
