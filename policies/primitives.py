@@ -203,8 +203,13 @@ def program_init(params) -> ProgramMemory:
 
 def program_act(params: ProgramParams, memory: ProgramMemory, obs):
   del obs
-  v, w, seg = program_step(params.kind, params.target, params.rate, params.control_period,
-                           memory.counter)
+  return _run_program(params.kind, params.target, params.rate, params.control_period, memory)
+
+
+def _run_program(kind, target, rate, control_period, memory: ProgramMemory):
+  """One control step of a (kind, target, rate) program: the twist and the
+  advanced memory."""
+  v, w, seg = program_step(kind, target, rate, control_period, memory.counter)
   return twist(v, w), ProgramMemory(counter=memory.counter + 1, segment=seg)
 
 
@@ -239,9 +244,7 @@ def square_program(params: SquareParams):
 
 def square_act(params: SquareParams, memory: ProgramMemory, obs):
   del obs
-  kind, target, rate = square_program(params)
-  v, w, seg = program_step(kind, target, rate, params.control_period, memory.counter)
-  return twist(v, w), ProgramMemory(counter=memory.counter + 1, segment=seg)
+  return _run_program(*square_program(params), params.control_period, memory)
 
 
 def _square_defaults(robot) -> SquareParams:
