@@ -52,9 +52,10 @@ def _peak_bytes() -> int | None:
   return None if not st else st.get("peak_bytes_in_use")
 
 
-def rollout_row(spec: config_lib.RunSpec, batch: int, reps: int = 1, devices: int = 1) -> dict:
-  """One timed row; with `devices` > 1 the batch is sharded over the first
-  `devices` local devices (eval's shard_worlds)."""
+def rollout_row(spec: config_lib.RunSpec, batch: int, reps: int = 1,
+                devices: int = 1) -> tuple[dict, np.ndarray]:
+  """One timed row and the episodes' outcomes; with `devices` > 1 the batch
+  is sharded over the first `devices` local devices (eval's shard_worlds)."""
   from eval.evaluation import shard_worlds
   env = env_for(spec)
   run = rollout.make_runner(env, policies.get(spec.policy))
@@ -76,13 +77,14 @@ def rollout_row(spec: config_lib.RunSpec, batch: int, reps: int = 1, devices: in
   batch_steps = float(batch * np.ceil(dur.max() / cp / rollout.CHUNK) * rollout.CHUNK)
   sub = spec.env_config.substeps
   peak = _peak_bytes()
-  return {"backend": spec.env_config.backend, "batch": batch, "devices": devices, "compile_s": first - wall,
-          "wall_s": wall, "episode_control_steps_per_s": useful / wall,
-          "batch_control_steps_per_s": batch_steps / wall,
-          "physics_steps_per_s": useful * sub / wall, "episodes_per_s": batch / wall,
-          "peak_bytes": peak, "peak_bytes_per_world": None if peak is None else peak / batch,
-          "outcomes": np.bincount(np.asarray(rec["outcome"]), minlength=5).tolist(),
-          "_outcome": np.asarray(rec["outcome"])}
+  outcome = np.asarray(rec["outcome"])
+  row = {"backend": spec.env_config.backend, "batch": batch, "devices": devices, "compile_s": first - wall,
+         "wall_s": wall, "episode_control_steps_per_s": useful / wall,
+         "batch_control_steps_per_s": batch_steps / wall,
+         "physics_steps_per_s": useful * sub / wall, "episodes_per_s": batch / wall,
+         "peak_bytes": peak, "peak_bytes_per_world": None if peak is None else peak / batch,
+         "outcomes": np.bincount(outcome, minlength=5).tolist()}
+  return row, outcome
 
 
 def lidar_row(spec: config_lib.RunSpec, batch: int, reps: int = 5) -> dict:
@@ -153,17 +155,20 @@ def run(workload: str, backends, batch_sizes, lidar_batches, baseline_episodes: 
   for be in backends:
     spec = spec_for(workload, be, extra)
     one = {}   # per-device size -> the 1-device row
+    failed = False
     for b in batch_sizes:
+      if failed:
+        break
       for n in counts:
         batch = b * n if devices else b
         try:
-          row = rollout_row(spec, batch, devices=n)
+          row, outcome = rollout_row(spec, batch, devices=n)
         except Exception as e:  # out of memory at the largest sizes: record and stop growing
           report["rollout"].append({"backend": be, "batch": batch, "devices": n,
                                     "error": str(e).splitlines()[0][:200]})
           log(f"{be} batch {batch}: failed ({str(e).splitlines()[0][:120]})")
+          failed = True
           break
-        outcome = row.pop("_outcome")
         if n == 1:
           one[b] = (row, outcome)
         elif b in one:
@@ -180,9 +185,6 @@ def run(workload: str, backends, batch_sizes, lidar_batches, baseline_episodes: 
             + (f", {row['peak_bytes_per_world'] / 1e3:.1f} kB/world" if row["peak_bytes_per_world"] else "")
             + (f", efficiency {row['scaling_efficiency']:.2f}, outcomes match 1 device: "
                f"{row['outcomes_match_one_device']}" if "scaling_efficiency" in row else ""))
-      else:
-        continue
-      break
   spec = spec_for(workload, "mjx", extra)
   for b in lidar_batches:
     row = lidar_row(spec, b)

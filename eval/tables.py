@@ -254,9 +254,9 @@ def physics_settings(n: int, seed: int, out: str, batch_size: int | None) -> str
   lines += ["", "| physics | episode ctrl steps/s (clutter-24, batch 64) | cost vs default |", "|---|---|---|"]
   base = None
   for label, sets in PHYSICS_VARIANTS:
-    row = bench.rollout_row(bench.spec_for("clutter-24", "mjx", {**sets, "env.time_limit": 10.0}), 64, reps=3)
+    row, _ = bench.rollout_row(bench.spec_for("clutter-24", "mjx", {**sets, "env.time_limit": 10.0}), 64,
+                               reps=3)
     base = base or row["episode_control_steps_per_s"]
-    row.pop("_outcome")
     row["label"] = label
     rep["cost"].append(row)
     lines.append(f"| {label} | {row['episode_control_steps_per_s']:,.0f} | "
