@@ -56,6 +56,16 @@ class _StateMachine:
     return v, w
 
 
+def lidar_scan(m, d, origin, yaw: float, lidar, angles, body: int, gid, dist):
+  """One horizontal mj_multiRay scan from `origin` at heading `yaw`, the
+  robot's body excluded, with LaserScan semantics (+inf outside
+  [range_min, range_max]). gid / dist are the caller's scratch arrays."""
+  a = yaw + angles
+  vec = np.stack([np.cos(a), np.sin(a), np.zeros(len(a))], -1).reshape(-1)
+  mujoco.mj_multiRay(m, d, origin, vec, None, 1, body, gid, dist, None, len(a), lidar.range_max)
+  return np.where((dist >= lidar.range_min) & (dist <= lidar.range_max), dist, np.inf)
+
+
 def _worker(args):
   (robot, nb, npil, dt, substeps, steps, worlds, params) = args
   m = mjcf.simulation_model(robot, nb, npil, dt)
@@ -78,10 +88,7 @@ def _worker(args):
     for _ in range(steps):
       mujoco.mj_kinematics(m, d)
       yaw = d.qpos[2]
-      a = yaw + angles
-      vec = np.stack([np.cos(a), np.sin(a), np.zeros(n)], -1).reshape(-1)
-      mujoco.mj_multiRay(m, d, d.site_xpos[site], vec, None, 1, body, gid, dist, None, n, lidar.range_max)
-      r = np.where((dist >= lidar.range_min) & (dist <= lidar.range_max), dist, np.inf)
+      r = lidar_scan(m, d, d.site_xpos[site], yaw, lidar, angles, body, gid, dist)
       v_cmd, w_cmd = sm.act(r, angles)
       for _ in range(substeps):
         v = np.clip(v_cmd, -robot.v_max, robot.v_max)

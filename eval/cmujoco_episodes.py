@@ -22,7 +22,7 @@ import time
 import mujoco
 import numpy as np
 
-from eval.baseline_cmujoco import _StateMachine
+from eval.baseline_cmujoco import _StateMachine, lidar_scan
 from mjx_env import mjcf
 from mjx_env.struct import ConfigError
 from mjx_env.env import COLLISION, STUCK, SUCCESS, TIMEOUT
@@ -80,10 +80,7 @@ def _episode(m, d, drv, robot, w, params, cfg):
     c, s = math.cos(yaw), math.sin(yaw)
     o = np.array([x + c * lid.mount[0] - s * lid.mount[1], y + s * lid.mount[0] + c * lid.mount[1],
                   lid.mount[2]])
-    a = yaw + angles
-    vec = np.stack([np.cos(a), np.sin(a), np.zeros(n)], -1).reshape(-1)
-    mujoco.mj_multiRay(m, d, o, vec, None, 1, body, gid, dist, None, n, lid.range_max + 1.0)
-    return np.where((dist >= lid.range_min) & (dist <= lid.range_max), dist, np.inf)
+    return lidar_scan(m, d, o, yaw, lid, angles, body, gid, dist)
 
   ranges = scan()
   while True:
