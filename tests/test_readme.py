@@ -12,49 +12,18 @@ real and are skipped here: bench (tests/test_sharding.py), train
 know fails this test.
 """
 import os
-import re
-import shlex
 
 import pytest
 
+from docs_commands import ROOT, page_commands
+from docs_commands import small as _small
 from eval import cli
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CHEAP = ["--set", "env.backend=planar", "--set", "env.time_limit=5"]
-OWN_TESTS = ("bench", "train", "leaderboard", "arm")
+OWN_TESTS = ("bench", "train", "leaderboard", "arm", "tune")
 
 
 def readme_commands() -> list[list[str]]:
-  text = open(os.path.join(ROOT, "README.md")).read()
-  cmds = []
-  for block in re.findall(r"```sh\n(.*?)```", text, re.S):
-    for line in block.replace("\\\n", " ").splitlines():
-      line = line.split("  #")[0].strip()
-      if line.startswith("$B "):
-        cmds.append(shlex.split(line)[1:])
-  return cmds
-
-
-def _small(argv: list[str]) -> list[str]:
-  argv = list(argv)
-  if argv[0] in ("eval", "sweep"):
-    if "--num-episodes" in argv:
-      argv[argv.index("--num-episodes") + 1] = "2"
-    else:
-      argv += ["--num-episodes", "2"]
-    argv += [*CHEAP, "--no-plots", "--quiet"]
-  if argv[0] == "sweep":
-    for i, a in enumerate(argv):
-      if a == "--grid":
-        key, _, spec = argv[i + 1].partition("=")
-        if ":" in spec:
-          lo, hi, _ = spec.split(":")
-          argv[i + 1] = f"{key}={lo}:{hi}:2"
-        else:
-          argv[i + 1] = f"{key}={','.join(spec.split(',')[:2])}"
-  if argv[0] == "export":
-    argv += ["--quiet"]
-  return argv
+  return [c[1:] for c in page_commands(os.path.join(ROOT, "README.md")) if c[0] == "batchnav"]
 
 
 def test_readme_lists_every_verb():

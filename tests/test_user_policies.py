@@ -1,7 +1,7 @@
 """Your own controller (docs/your_controller.md): loading FILE.py:NAME and
 module:NAME, one-line errors for bad controllers before any rollout, --set and
---grid on a loaded policy's params, host-side controllers (policies/host.py),
-and the page's commands as written (smaller N)."""
+--grid on a loaded policy's params, host-side controllers (policies/host.py).
+The page's commands run in tests/test_docs_commands.py."""
 from __future__ import annotations
 
 import dataclasses
@@ -9,7 +9,6 @@ import hashlib
 import json
 import os
 import re
-import shlex
 import sys
 
 import jax
@@ -281,41 +280,3 @@ def test_host_failure_ends_only_that_world(capsys):
   assert 0.5 <= bad["duration_s"][0] <= 0.8 and 0.5 <= bad["duration_s"][2] <= 0.8
   err = capsys.readouterr().err
   assert err.count("sensor driver crashed") == 1
-
-
-# ---------------------------------------------------------------- the page, as written
-
-
-def _page_commands():
-  text = open(os.path.join(ROOT, "docs", "your_controller.md")).read()
-  cmds = []
-  for block in re.findall(r"```sh\n(.*?)```", text, re.S):
-    for line in block.replace("\\\n", " ").splitlines():
-      if line.strip().startswith(".venv/bin/batchnav "):
-        cmds.append(shlex.split(line.strip())[1:])
-  return cmds
-
-
-def test_docs_page_commands_run(tmp_path, monkeypatch, capsys):
-  """Every `batchnav` line of docs/your_controller.md, with --num-episodes 2,
-  the cheap planar backend / 5 s episodes, no plots, and results under tmp_path."""
-  cmds = _page_commands()
-  verbs = [c[0] for c in cmds]
-  assert verbs.count("eval") >= 2 and "sweep" in verbs and "compare" in verbs
-  monkeypatch.chdir(tmp_path)
-  os.symlink(os.path.join(ROOT, "docs"), tmp_path / "docs")
-  for argv in cmds:
-    argv = list(argv)
-    if "--num-episodes" in argv:
-      argv[argv.index("--num-episodes") + 1] = "2"
-    if argv[0] in ("eval", "sweep"):
-      argv += [*CHEAP, "--no-plots", "--quiet"]
-    if argv[0] == "sweep":
-      i = argv.index("--grid")
-      key, _, spec = argv[i + 1].partition("=")
-      lo, hi, _ = spec.split(":")
-      argv[i + 1] = f"{key}={lo}:{hi}:2"
-    rc = cli.main(argv)
-    assert rc == 0, (argv, capsys.readouterr().err)
-  out = capsys.readouterr().out
-  assert "follow_the_gap.py:POLICY" in out and "state_machine" in out

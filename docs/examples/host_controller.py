@@ -153,13 +153,17 @@ def bench(worlds: int, steps: int, backend: str = "planar", policy_only: bool = 
   return out
 
 
-if __name__ == "__main__":
+def parser() -> argparse.ArgumentParser:
   ap = argparse.ArgumentParser(description="host controller vs its JAX twin: control steps/s")
   ap.add_argument("--worlds", type=int, default=64)
   ap.add_argument("--steps", type=int, default=200)
   ap.add_argument("--backend", default="planar", choices=("planar", "mjx"))
   ap.add_argument("--policy-only", action="store_true", help="time the controllers alone (no physics)")
-  a = ap.parse_args()
+  return ap
+
+
+if __name__ == "__main__":
+  a = parser().parse_args()
   res = bench(a.worlds, a.steps, a.backend, a.policy_only)
   what = "controller only" if a.policy_only else f"{a.backend} backend"
   print(f"{a.worlds} worlds x {a.steps} control steps, {what}, {jax.devices()[0]}")

@@ -20,7 +20,7 @@ RUNNERS = {"backend_agreement": backend_agreement.backend_agreement, "drives": d
            "physics_settings": physics_settings.physics_settings}
 
 
-def main(argv=None):
+def parser() -> argparse.ArgumentParser:
   ap = argparse.ArgumentParser(prog="python -m eval.experiments")
   ap.add_argument("name", choices=sorted(outcome_tables.TABLES) + sorted(RUNNERS))
   ap.add_argument("--num-episodes", type=int, default=1000)
@@ -28,7 +28,11 @@ def main(argv=None):
   ap.add_argument("--batch-size", type=int, default=None)
   ap.add_argument("--out", default="docs/results")
   ap.add_argument("--only", action="append", default=[], help="only rows of this scenario (repeatable)")
-  a = ap.parse_args(argv)
+  return ap
+
+
+def main(argv=None):
+  a = parser().parse_args(argv)
   os.makedirs(a.out, exist_ok=True)
   print(f"{a.name} on {jax.devices()[0]}", file=sys.stderr)
   if a.name in RUNNERS:

@@ -114,8 +114,8 @@ def lidar_check(poses: int) -> None:
           f"median {np.median(np.abs(o[both] - r[both])):.1e} m", flush=True)
 
 
-def main(argv=None) -> int:
-  ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def parser() -> argparse.ArgumentParser:
+  ap = argparse.ArgumentParser(prog="python -m eval.experiments.map_cost", description=__doc__.splitlines()[0])
   ap.add_argument("--worlds", type=int, default=64)
   ap.add_argument("--steps", type=int, default=20)
   ap.add_argument("--repeats", type=int, default=3)
@@ -123,7 +123,11 @@ def main(argv=None) -> int:
   ap.add_argument("--lidar-check", action="store_true")
   ap.add_argument("--poses", type=int, default=50)
   ap.add_argument("--parts", action="store_true", help="time the lidar scan and contact query alone")
-  a = ap.parse_args(argv)
+  return ap
+
+
+def main(argv=None) -> int:
+  a = parser().parse_args(argv)
   if a.parts:
     parts(a.worlds)
     return 0

@@ -1,0 +1,73 @@
+"""Every command on every page of docs/ runs as written, at small N.
+
+Each page's ```sh commands (tests/docs_commands.py) run in a scratch copy of
+the project's docs, in page order, through `batchnav`'s main, cut to 2
+episodes on the planar backend with 5 s episodes and no plots. Commands whose
+verbs have tests of their own (bench, train, leaderboard, arm, tune), an eval
+of a PPO policy the page trains first, and `python ...` lines (the doc
+tables' experiment scripts, the host-controller timing script) are parsed
+with their real argument parsers, not run: an unknown flag or a bad choice
+still fails here. No page may hide a command outside a ```sh fence.
+"""
+import glob
+import importlib.util
+import os
+import sys
+import shutil
+
+import pytest
+
+from docs_commands import ROOT, hidden_commands, page_commands, small
+from eval import cli
+
+PAGES = sorted(os.path.basename(p) for p in glob.glob(os.path.join(ROOT, "docs", "*.md")))
+PARSE_ONLY = ("bench", "train", "leaderboard", "arm", "tune")
+
+
+def _python_parser(argv: list[str]):
+  """The argument parser of a `python ...` command and the arguments it gets."""
+  if argv[1] == "-m":
+    module, args = argv[2], argv[3:]
+    if module == "eval.experiments":
+      from eval.experiments.__main__ import parser
+      return parser(), args
+    mod = importlib.import_module(module)
+    return mod.parser(), args
+  path, args = os.path.join(ROOT, argv[1]), argv[2:]
+  name = "doc_script_" + os.path.splitext(os.path.basename(path))[0]
+  spec = importlib.util.spec_from_file_location(name, path)
+  mod = importlib.util.module_from_spec(spec)
+  sys.modules[name] = mod   # dataclasses look their module up there
+  spec.loader.exec_module(mod)
+  return mod.parser(), args
+
+
+def test_no_page_hides_a_command():
+  for page in ["README.md"] + [os.path.join("docs", p) for p in PAGES]:
+    assert hidden_commands(os.path.join(ROOT, page)) == [], page
+
+
+def test_pages_show_commands():
+  """The pages a user follows step by step have commands this file runs."""
+  with_commands = {p for p in PAGES if page_commands(os.path.join(ROOT, "docs", p))}
+  assert {"your_controller.md", "maps.md", "barn.md", "baselines.md", "leaderboard.md",
+          "learned.md", "arm.md"} <= with_commands
+
+
+@pytest.mark.parametrize("page", [p for p in PAGES if page_commands(os.path.join(ROOT, "docs", p))])
+def test_page_commands_run_as_written(page, tmp_path, monkeypatch, capsys):
+  cmds = page_commands(os.path.join(ROOT, "docs", page))
+  shutil.copytree(os.path.join(ROOT, "docs"), tmp_path / "docs")
+  os.symlink(os.path.join(ROOT, "assets"), tmp_path / "assets")
+  monkeypatch.chdir(tmp_path)
+  for argv in cmds:
+    if argv[0] == "python":
+      ap, args = _python_parser(argv)
+      ap.parse_args(args)
+      continue
+    argv = argv[1:]
+    if argv[0] in PARSE_ONLY or (argv[0] == "eval" and "ppo:" in " ".join(argv)):
+      cli._parser().parse_args(argv)
+      continue
+    rc = cli.main(small(argv))
+    assert rc == 0, (page, argv, capsys.readouterr().err)
