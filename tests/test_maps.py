@@ -261,6 +261,39 @@ def test_starts_goals_free_with_clearance_and_far_apart(tb_worlds):
   assert int(ws.pillar_valid.sum()) >= 8
 
 
+def test_plots_draw_the_map_under_the_trajectories(tb_worlds, tmp_path):
+  """`batchnav plot` of a map run: the occupancy grid is the background of
+  every panel (its occupied cells dark), the view fits the map's free area,
+  the extra pillars and the goal are drawn on top, and the map's boxes are
+  not drawn again."""
+  import matplotlib.pyplot as plt
+  from matplotlib import patches
+  from eval.output import figures
+  from mjx_env import scenarios
+  cfg, _, _, ws = tb_worlds
+  back = scenarios.info("map").backdrop(cfg)
+  geo = cfg.geometry()
+  x0, y0, _ = geo.omap.origin
+  assert back["extent"] == (x0, x0 + geo.omap.size_m[0], y0, y0 + geo.omap.size_m[1])
+  assert back["image"].shape[:2] == geo.omap.state.shape
+  assert back["image"].min() == pytest.approx(0.3) and back["image"].max() == 1.0
+  world = jax.tree.map(np.asarray, vars(ws))
+  fig, ax = plt.subplots()
+  figures.draw_world(ax, world, 0, back)
+  assert len(ax.images) == 1
+  assert not any(isinstance(p, patches.Rectangle) for p in ax.patches)
+  circles = [p for p in ax.patches if isinstance(p, patches.Circle)]
+  assert len(circles) == int(world["pillar_valid"][0].sum()) + 1       # pillars + goal disc
+  plt.close(fig)
+  T = 5
+  traj = {"pose": np.repeat(world["start"][:2, None], T, 1), "done": np.zeros((2, T), bool)}
+  rec = {"outcome": np.zeros(2, np.int32), "duration_s": np.ones(2), "episode": np.arange(2)}
+  path = figures.trajectories(str(tmp_path / "t.png"), traj, rec, world, R, backdrop=back)
+  img = plt.imread(path)[..., :3]
+  dark = np.all(np.abs(img - 0.3) < 0.02, axis=-1).mean()
+  assert dark > 0.02            # the map's walls are in the picture
+
+
 def test_reproducible_from_key(tb_worlds):
   _, gen, keys, ws = tb_worlds
   again = gen(keys)

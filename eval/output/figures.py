@@ -24,13 +24,18 @@ def _as_dict(world) -> dict:
   return world if isinstance(world, dict) else vars(world)
 
 
-def draw_world(ax, world, i: int | None = None) -> None:
-  """Obstacles of world i (a batched World, or a dict of its leaves) on ax."""
+def draw_world(ax, world, i: int | None = None, backdrop: dict | None = None) -> None:
+  """Obstacles of world i (a batched World, or a dict of its leaves) on ax.
+  With a backdrop ({image, extent}: a scenario's picture of its fixed
+  geometry, e.g. a map's occupancy grid) the image replaces the boxes."""
   world = _as_dict(world)
   g = (lambda k: np.asarray(world[k])) if i is None else (lambda k: np.asarray(world[k])[i])
+  if backdrop is not None:
+    ax.imshow(backdrop["image"], origin="lower", extent=backdrop["extent"], interpolation="nearest",
+              zorder=0)
   for pos, half, yaw, ok, h in zip(g("box_pos"), g("box_half"), g("box_yaw"), g("box_valid"),
                                    g("box_height")):
-    if not ok:
+    if not ok or backdrop is not None:
       continue
     c, s = math.cos(yaw), math.sin(yaw)
     corner = pos - np.array([c * half[0] - s * half[1], s * half[0] + c * half[1]])
@@ -54,8 +59,11 @@ def draw_world(ax, world, i: int | None = None) -> None:
     ax.add_patch(patches.Polygon(g("trap"), closed=True, fill=False, ec="#9b5de5", ls=":", lw=1))
 
 
-def _limits(world, i: int):
-  """Axis-aligned extent of world i's valid boxes (walls included)."""
+def _limits(world, i: int, backdrop: dict | None = None):
+  """Axis-aligned extent of world i's valid boxes (walls included), or the
+  backdrop's view limits."""
+  if backdrop is not None:
+    return np.asarray(backdrop["lo"]), np.asarray(backdrop["hi"])
   world = _as_dict(world)
   ok = np.asarray(world["box_valid"])[i]
   pos = np.asarray(world["box_pos"])[i][ok]
@@ -69,8 +77,9 @@ def _limits(world, i: int):
 
 
 def trajectories(path: str, traj: dict, record: dict, world: dict, radius: float,
-                 max_panels: int = 12, title: str = "") -> str:
-  """One panel per episode: world, path coloured by outcome, start and end."""
+                 max_panels: int = 12, title: str = "", backdrop: dict | None = None) -> str:
+  """One panel per episode: world (over the backdrop, see draw_world), path
+  coloured by outcome, start and end."""
   n = min(max_panels, traj["pose"].shape[0])
   cols = min(4, n)
   rows = -(-n // cols)
@@ -80,7 +89,7 @@ def trajectories(path: str, traj: dict, record: dict, world: dict, radius: float
     if k >= n:
       ax.axis("off")
       continue
-    draw_world(ax, world, k)
+    draw_world(ax, world, k, backdrop)
     pose = traj["pose"][k]
     done = traj["done"][k]
     last = int(np.argmax(done)) if done.any() else len(done) - 1
@@ -91,7 +100,7 @@ def trajectories(path: str, traj: dict, record: dict, world: dict, radius: float
     ax.add_patch(patches.Circle(pose[last, :2], radius, facecolor=col + "66", ec=col, lw=0.8))
     ax.annotate("", xy=pose[0, :2] + 0.3 * np.array([math.cos(pose[0, 2]), math.sin(pose[0, 2])]),
                 xytext=pose[0, :2], arrowprops=dict(arrowstyle="->", lw=0.8))
-    lo, hi = _limits(world, k)
+    lo, hi = _limits(world, k, backdrop)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
@@ -164,7 +173,8 @@ def sweep_lines(path: str, xs, series: dict, xlabel: str, title: str) -> str:
 
 
 def animation(path: str, traj: dict, record: dict, world: dict, radius: float, lidar_angles,
-              lidar_mount, episodes=(0, 1, 2), every: int = 10, max_frames: int = 60) -> str:
+              lidar_mount, episodes=(0, 1, 2), every: int = 10, max_frames: int = 60,
+              backdrop: dict | None = None) -> str:
   """Animated GIF: footprints, lidar rays and trails of a few episodes."""
   from matplotlib.animation import FuncAnimation, PillowWriter
   eps = [e for e in episodes if e < traj["pose"].shape[0]]
@@ -175,8 +185,8 @@ def animation(path: str, traj: dict, record: dict, world: dict, radius: float, l
   frames = list(range(0, max(ends) + 1, every))[:max_frames]
   arts = []
   for ax, e in zip(axes, eps):
-    draw_world(ax, world, e)
-    lo, hi = _limits(world, e)
+    draw_world(ax, world, e, backdrop)
+    lo, hi = _limits(world, e, backdrop)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")

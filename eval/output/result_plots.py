@@ -44,11 +44,12 @@ def plot_results(out: str, summary: dict, episodes: dict, trajectories: bool = T
     tr = rollout.trajectories(env, pol, spec.params, keys, idx)
     rec = dict(tr["record"], episode=idx)
     title = f"{spec.policy} on {spec.scenario} ({spec.robot}), seed {summary['seed']}"
+    back = env.info.backdrop(spec.scenario_config) if env.info.backdrop is not None else None
     paths.append(plots.trajectories(os.path.join(out, "trajectories.png"), tr["traj"], rec,
-                                    tr["world"], env.robot.radius, title=title))
+                                    tr["world"], env.robot.radius, title=title, backdrop=back))
     paths.append(plots.animation(os.path.join(out, "episodes.gif"), tr["traj"], rec, tr["world"],
                                  env.robot.radius, env.robot.lidar.angles(), env.robot.lidar.mount,
-                                 episodes=(0, 1, 2)))
+                                 episodes=(0, 1, 2), backdrop=back))
   return paths
 
 

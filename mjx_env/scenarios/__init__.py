@@ -43,6 +43,9 @@ class ScenarioInfo:
   global_path      (cfg, world, radius, num_points, episode_index) -> (K, 2)
                    world-frame plan for controllers that follow one
   annotate         (cfg, columns) -> extra per-episode columns (barn_score)
+  backdrop         cfg -> {image, extent, lo, hi} or None: a picture drawn
+                   under the worlds in plots instead of their boxes (map:
+                   the occupancy grid), with the view limits
   """
   episode_indexed: bool = False
   robot_default: str | None = None
@@ -50,6 +53,7 @@ class ScenarioInfo:
   shortest_path: Callable | None = None
   global_path: Callable | None = None
   annotate: Callable | None = None
+  backdrop: Callable | None = None
 
 
 def info(name: str) -> ScenarioInfo:
@@ -61,7 +65,8 @@ def info(name: str) -> ScenarioInfo:
       env_defaults=dict(getattr(mod, "ENV_DEFAULTS", {})),
       shortest_path=getattr(mod, "shortest_path", None),
       global_path=getattr(mod, "global_path", None),
-      annotate=getattr(mod, "annotate", None))
+      annotate=getattr(mod, "annotate", None),
+      backdrop=getattr(mod, "backdrop", None))
 
 
 def get(name: str):

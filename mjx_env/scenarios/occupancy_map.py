@@ -319,3 +319,14 @@ def map_image(cfg: MapConfig) -> tuple[np.ndarray, tuple[float, float, float, fl
   x0, y0, _ = geo.omap.origin
   w, h = geo.omap.size_m
   return rgb, (x0, x0 + w, y0, y0 + h)
+
+
+def backdrop(cfg: MapConfig) -> dict | None:
+  """The occupancy grid as the plots' background (ScenarioInfo.backdrop):
+  {image, extent, lo, hi} from map_image and view_extent; None for a map
+  with an origin yaw, whose plots draw the world's boxes instead."""
+  if float(cfg.geometry().omap.origin[2]) != 0.0:
+    return None
+  image, extent = map_image(cfg)
+  lo, hi = view_extent(cfg)
+  return {"image": image, "extent": extent, "lo": lo, "hi": hi}
