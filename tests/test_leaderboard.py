@@ -169,3 +169,16 @@ def test_rank_pairs_by_episode_not_by_count():
 def test_json_is_strict(board_dir):
   text = open(os.path.join(board_dir, "leaderboard.json")).read()
   json.loads(text, parse_constant=lambda c: pytest.fail(f"non-finite {c} in leaderboard.json"))
+
+
+def test_loaded_controllers_get_one_flat_entry_directory(tmp_path):
+  """A controller named by a path (FILE.py:NAME, ppo:DIR) is one directory
+  under entries/, not a tree the path's slashes would make."""
+  pols = ("docs/examples/follow_the_gap.py:POLICY", "ppo:results/train/ppo",
+          "subsumption(state_machine)", "state_machine")
+  assert len({leaderboard.entry_name("clutter", p) for p in pols}) == len(pols)
+  for p in pols:
+    d = leaderboard.entry_dir(str(tmp_path), "clutter", p)
+    assert os.path.dirname(d) == os.path.join(str(tmp_path), "entries"), p
+  assert leaderboard.entry_name("clutter", "subsumption(state_machine)") == \
+      "clutter__subsumption(state_machine)"   # unchanged: existing directories resume

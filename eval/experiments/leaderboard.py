@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import sys
 import time
 
@@ -144,7 +145,9 @@ def plan(policies_arg: str | None = None, scenarios_arg: str | None = None, robo
 
 
 def entry_name(scenario: str, policy: str) -> str:
-  return f"{scenario}__{policy}"
+  """One directory name per entry; a loaded controller's path and module
+  separators (docs/your_controller.md, ppo:DIR) become '_'."""
+  return scenario + "__" + re.sub(r"[/:\\\s]+", "_", policy)
 
 
 def entry_dir(out: str, scenario: str, policy: str) -> str:
