@@ -101,6 +101,8 @@ def test_training_writes_a_loadable_policy_directory(trained):
   assert spec["network"]["policy_hidden"] == [16, 16] and spec["network"]["activation"] == "swish"
   assert spec["training"]["num_envs"] == 16 and spec["training"]["scenario"] == "open"
   assert spec["training"]["env_config"]["time_limit"] == 3.0 and spec["seed"] == 0
+  # saved after every evaluation while training; the last save says it finished
+  assert spec["training"]["finished"] is True and spec["training"]["steps_done"] >= STEPS
   assert spec["versions"]["brax"] and spec["versions"]["jax"]
   z = np.load(os.path.join(d, "params.npz"))
   assert z["normalizer/mean"].shape == (41,) and np.all(z["normalizer/std"] > 0)

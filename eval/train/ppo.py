@@ -4,7 +4,9 @@
 `brax.training.agents.ppo.train.train` on `NavEnv(scenario, normalize_action=True)`
 and writes a saved policy (policy.json + params.npz, read by
 `policies.learned.load_ppo`, usable as `--policy ppo:OUT_DIR`) and its learning
-curve (progress.csv, progress.json, learning_curve.png) into `out_dir`.
+curve (progress.csv, progress.json, learning_curve.png) into `out_dir`. The
+policy is saved after every evaluation too (policy.json's training.finished
+false until the final save), so a run stopped early keeps a loadable policy.
 
 The task, exactly as the trainer sees it:
 
@@ -401,6 +403,14 @@ def train(scenario: str = "clutter", robot: str | None = None, num_timesteps: in
           f"{cfg.num_envs} envs, obs {env.observation_size}, episode {episode_length} steps -> {out_dir}",
           file=sys.stderr, flush=True)
   t0 = time.perf_counter()
+
+  def checkpoint(step, _make_policy, params):
+    # After every evaluation: the policy so far is saved (and loadable), so a
+    # run stopped early keeps what it learned; the final save replaces it.
+    spec["training"].update({"steps_done": int(step), "finished": False,
+                             "wall_s": time.perf_counter() - t0})
+    save_policy(out_dir, params, spec, cfg.normalize_observations)
+
   make_policy, params, _ = ppo_train.train(
       environment=outcome_metrics_env(env), num_timesteps=cfg.num_timesteps,
       num_envs=cfg.num_envs, episode_length=episode_length, learning_rate=cfg.learning_rate,
@@ -411,11 +421,11 @@ def train(scenario: str = "clutter", robot: str | None = None, num_timesteps: in
       num_eval_envs=cfg.num_eval_envs, num_resets_per_eval=cfg.num_resets_per_eval,
       reward_scaling=cfg.reward_scaling, max_grad_norm=cfg.max_grad_norm or None,
       normalize_observations=cfg.normalize_observations, network_factory=factory,
-      seed=cfg.seed, deterministic_eval=True, progress_fn=prog)
+      seed=cfg.seed, deterministic_eval=True, progress_fn=prog, policy_params_fn=checkpoint)
   wall = time.perf_counter() - t0
   steps = prog.rows[-1]["step"] if prog.rows else 0
   train_wall = prog.rows[-1]["train_walltime_s"] if prog.rows else None
-  spec["training"].update({"steps_done": steps, "wall_s": wall, "train_walltime_s": train_wall,
+  spec["training"].update({"steps_done": steps, "finished": True, "wall_s": wall, "train_walltime_s": train_wall,
                            "steps_per_s": steps / wall if wall > 0 else None})
   save_policy(out_dir, params, spec, cfg.normalize_observations)
   header.update(wall_s=wall, steps_done=steps, steps_per_s=steps / wall if wall > 0 else None)
