@@ -128,12 +128,19 @@ def _parser() -> argparse.ArgumentParser:
   from eval.output.report import add_report_parser
   add_leaderboard_parser(sub)
   add_report_parser(sub)
+  from eval.tune.command import add_tune_parser
+  add_tune_parser(sub)
   return ap
 
 
 def _cmd_leaderboard(a) -> int:
   from eval.experiments import leaderboard
   return leaderboard.cmd_leaderboard(a)
+
+
+def _cmd_tune(a) -> int:
+  from eval.tune.command import cmd_tune
+  return cmd_tune(a)
 
 
 def _cmd_report(a) -> int:
@@ -319,7 +326,8 @@ def _cmd_compare(a) -> int:
 
 COMMANDS = {"eval": _cmd_eval, "sweep": _cmd_sweep, "compare": _cmd_compare, "bench": _cmd_bench,
             "export": _cmd_export, "plot": _cmd_plot, "keys": _cmd_keys, "train": _cmd_train,
-            "arm": _cmd_arm, "leaderboard": _cmd_leaderboard, "report": _cmd_report}
+            "arm": _cmd_arm, "leaderboard": _cmd_leaderboard, "report": _cmd_report,
+            "tune": _cmd_tune}
 
 
 def compile_cache_dir() -> str | None:

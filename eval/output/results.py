@@ -160,8 +160,10 @@ def parquet_metadata(path: str) -> dict | None:
 # What a run writes into its results directory (and --overwrite clears).
 RUN_FILES = ("run.json", "summary.json", "episodes.parquet", "trajectories.npz", "outcomes.png",
              "trajectories.png", "episodes.gif", "sweep.json", "sweep.parquet", "sweep_manifest.json",
-             "report.html", "leaderboard.json", "leaderboard.md")
-RUN_DIRS = ("cells", "entries")
+             "report.html", "leaderboard.json", "leaderboard.md", "leaderboard_manifest.json",
+             "tune.json", "tune_manifest.json", "es_state.npz", "progress.csv", "progress.json",
+             "tuning.png")
+RUN_DIRS = ("cells", "entries", "held_out")
 RUN_GLOBS = ("sweep_*.png",)
 
 
