@@ -52,6 +52,13 @@ def _common(p, scenario=True, policy=True, overwrite=True):
                    help="replace the results of another run in --out (default: refuse)")
 
 
+def _distributed(p):
+  """--coordinator, --num-processes, --process-id, --distributed, ...: one
+  command over several processes (eval/pipeline/distributed.py)."""
+  from eval.pipeline import distributed
+  distributed.add_arguments(p)
+
+
 def _parser() -> argparse.ArgumentParser:
   ap = _Parser(prog="batchnav", description=__doc__.splitlines()[0])
   sub = ap.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
@@ -65,6 +72,7 @@ def _parser() -> argparse.ArgumentParser:
   p.add_argument("--save-trajectories", action="store_true",
                  help="also write trajectories.npz: every episode's pose, command and done flag at the "
                       "control rate")
+  _distributed(p)
 
   p = sub.add_parser("sweep", help="a parameter grid on common worlds, one compiled program, resumable")
   _common(p)
@@ -75,6 +83,7 @@ def _parser() -> argparse.ArgumentParser:
   p.add_argument("--max-worlds", type=int, default=None,
                  help="worlds per compiled call (default 4096 on CPU, 131072 on GPU)")
   p.add_argument("--no-plots", action="store_true")
+  _distributed(p)
 
   p = sub.add_parser("bench", help="throughput by batch size and backend, with a C MuJoCo baseline")
   p.add_argument("--workload", default="clutter-24", choices=("clutter-24",))
@@ -168,12 +177,17 @@ def _cmd_eval(a) -> int:
   config_lib.check_seed(a.seed)
   config_lib.check_episodes(0, a.num_episodes)
   out = a.out
-  results.prepare_out_dir(out, evaluation.run_identity(spec, a.seed, a.num_episodes), a.overwrite)
-  if not a.quiet:
+  from eval.pipeline import distributed
+  distributed.coordinator_first(lambda: results.prepare_out_dir(
+      out, evaluation.run_identity(spec, a.seed, a.num_episodes), a.overwrite))
+  lead = distributed.is_coordinator()   # process 0 writes and prints; the others only compute
+  if not a.quiet and lead:
     print(f"batchnav eval: {spec.policy} on {spec.scenario} ({spec.robot}), "
           f"{a.num_episodes} episodes, seed {a.seed}", file=sys.stderr)
   r = evaluation.evaluate(spec=spec, num_episodes=a.num_episodes, seed=a.seed,
                           batch_size=a.batch_size, progress=_progress(a))
+  if not lead:
+    return 0
   r.save(out, overwrite=a.overwrite)
   for w in r.summary["warnings"]:
     print(f"batchnav: warning: {w}", file=sys.stderr)
@@ -253,14 +267,19 @@ def _cmd_sweep(a) -> int:
   if a.max_worlds is not None and a.max_worlds < 1:
     raise ConfigError(f"--max-worlds={a.max_worlds}: must be >= 1")
   man = sweep.manifest(sw, a.num_episodes, a.seed)
-  results.prepare_out_dir(a.out, results.run_identity("sweep", **{k: v for k, v in man.items()
-                                                                  if k != "versions"}), a.overwrite)
-  done = sum(sweep.cell_done(a.out, i) for i in range(len(sw.cells)))
-  if not a.quiet:
+  from eval.pipeline import distributed
+  distributed.coordinator_first(lambda: results.prepare_out_dir(
+      a.out, results.run_identity("sweep", **{k: v for k, v in man.items() if k != "versions"}),
+      a.overwrite))
+  lead = distributed.is_coordinator()   # process 0 writes and prints; the others only compute
+  done = sum(sweep.cell_done(a.out, i) for i in range(len(sw.cells))) if lead else 0
+  if not a.quiet and lead:
     print(f"batchnav sweep: {sw.base.policy} on {sw.base.scenario} ({sw.base.robot}), "
           f"{len(sw.cells)} cells x {a.num_episodes} episodes, seed {a.seed}"
           + (f"; resuming, {done} of {len(sw.cells)} cells already done" if done else ""), file=sys.stderr)
   s = sweep.run(sw, a.num_episodes, a.seed, a.out, a.max_worlds, progress=_progress(a))
+  if not lead:
+    return 0
   print(sweep.format_table(s))
   if not a.no_plots:
     from eval.output import result_plots as plotting
@@ -365,13 +384,22 @@ def main(argv=None) -> int:
     a = _parser().parse_args(argv)
   except SystemExit as e:   # argparse: usage errors (exit 2), --help (exit 0)
     return int(e.code or 0)
+  multi = False
   try:
     if a.cmd not in ("compare", "report", "keys"):
       _enable_compile_cache()
+    if hasattr(a, "coordinator"):   # eval, sweep, leaderboard: before anything touches JAX
+      from eval.pipeline import distributed
+      distributed.initialize(distributed.setup_from_args(a))
+      multi = distributed.is_multiprocess()
     return COMMANDS[a.cmd](a)
   except ConfigError as e:
     sys.stderr.write(f"batchnav: error: {e}\n")
     return EXIT_USAGE
+  except Exception as e:
+    if multi:   # a peer died or a collective broke: fail now, one line, no shutdown wait
+      distributed.abort(e)
+    raise
 
 
 if __name__ == "__main__":

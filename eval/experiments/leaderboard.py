@@ -186,17 +186,32 @@ def check_resume(out: str, man: dict) -> None:
   results.write_json(path, new)
 
 
-def run(pl: Plan, out: str, batch_size: int | None = None, log=None) -> dict:
-  """Runs the entries not done yet, then writes leaderboard.json / .md."""
+def run(pl: Plan, out: str, batch_size: int | None = None, log=None) -> dict | None:
+  """Runs the entries not done yet, then writes leaderboard.json / .md.
+
+  In a multi-process run (eval/pipeline/distributed.py) every process calls
+  this with the same plan: process 0 checks the directory and decides which
+  entries are left (broadcast to the others), each entry's batches are split
+  over the global mesh, and process 0 alone writes; the others return None."""
+  from eval.pipeline import distributed
   from eval.pipeline.evaluation import build_summary, run_episodes
-  results.prepare_out_dir(out)
-  check_resume(out, manifest(pl))
-  todo = [k for k in pl.entries if not entry_done(out, *k)]
+  keys = list(pl.entries)
+
+  def done_entries():
+    results.prepare_out_dir(out)
+    check_resume(out, manifest(pl))
+    return [entry_done(out, *k) for k in keys]
+
+  done = distributed.coordinator_first(done_entries, len(keys))
+  todo = [k for k, d in zip(keys, done) if not d]
+  lead = distributed.is_coordinator()
   t0 = time.perf_counter()
   for i, (s, p) in enumerate(todo):
     spec = pl.entries[(s, p)]
     te = time.perf_counter()
     rec, timing = run_episodes(spec, np.arange(pl.num_episodes), pl.seed, batch_size)
+    if not lead:
+      continue
     summary = build_summary(spec, rec, pl.seed, timing)
     d = entry_dir(out, s, p)
     os.makedirs(d, exist_ok=True)
@@ -206,6 +221,8 @@ def run(pl: Plan, out: str, batch_size: int | None = None, log=None) -> dict:
       sr = summary["outcomes"]["success"]["rate"]
       log(f"[{i + 1}/{len(todo)}] {p} on {s}: success {sr:.3f} "
           f"({time.perf_counter() - te:.1f} s)")
+  if not lead:
+    return None
   board = finalize(pl, out, time.perf_counter() - t0, len(todo))
   return board
 
@@ -366,18 +383,24 @@ def add_leaderboard_parser(sub) -> None:
                  help="override a field for every entry, or for one scenario (repeatable)")
   p.add_argument("--out", default="results/leaderboard")
   p.add_argument("--quiet", action="store_true")
+  from eval.pipeline import distributed
+  distributed.add_arguments(p)
 
 
 def cmd_leaderboard(a) -> int:
   from eval.pipeline import spec as config_lib
+  from eval.pipeline import distributed
   pl = plan(a.policies, a.scenarios, a.robot, a.num_episodes, a.seed, a.sets)
   config_lib.check_run_size(a.num_episodes, a.batch_size, flags=True)
-  log = None if a.quiet else (lambda m: print(m, file=sys.stderr))
+  lead = distributed.is_coordinator()   # process 0 writes and prints; the others only compute
+  log = None if a.quiet or not lead else (lambda m: print(m, file=sys.stderr))
   if log is not None:
     log(f"batchnav leaderboard: {len(pl.entries)} entries ({len(pl.scenarios)} scenarios), "
         f"{a.num_episodes} episodes each, seed {a.seed}" +
         (f"; skipped {len(pl.skipped)}" if pl.skipped else ""))
   board = run(pl, a.out, a.batch_size, log)
+  if not lead:
+    return 0
   print(format_table(board))
   print(f"results: {a.out}/leaderboard.json, {a.out}/leaderboard.md, {a.out}/entries/")
   return 0

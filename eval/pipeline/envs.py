@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import policies
-from eval.pipeline import rollout
+from eval.pipeline import distributed, rollout
 from eval.pipeline.spec import RunSpec
 from mjx_env import NavEnv, planning, world_key
 from mjx_env.planning import arena_extent
@@ -96,7 +96,11 @@ def shard_worlds(x: jax.Array, devices=None) -> jax.Array:
   device), so one command uses all GPUs of a host; the jitted rollout is
   partitioned along it (each world's computation is independent; only the
   all-done test of the while_loop reduces across devices). A single device:
-  unchanged."""
+  unchanged. In a multi-process run (eval/pipeline/distributed.py) the
+  default is the global mesh: `x` is the whole batch, the same on every
+  process, and each process places its share of the rows on its devices."""
+  if devices is None and distributed.is_multiprocess():
+    return distributed.shard(x)
   devs = jax.local_devices() if devices is None else list(devices)
   if len(devs) == 1:
     return x

@@ -18,7 +18,7 @@ import numpy as np
 
 from eval.output import results
 from eval.output.results import versions
-from eval.pipeline import envs, rollout
+from eval.pipeline import distributed, envs, rollout
 from eval.pipeline import spec as config_lib
 from eval.stats import metrics
 from mjx_env import planning as solvability
@@ -41,7 +41,7 @@ def default_batch_size(n: int) -> int:
     limit = None
   if dev.platform == "cpu" or not limit:
     return min(n, DEFAULT_BATCH)
-  cap = int(limit * MEMORY_FRACTION / BYTES_PER_WORLD) * jax.local_device_count()
+  cap = int(limit * MEMORY_FRACTION / BYTES_PER_WORLD) * jax.device_count()  # every process's devices
   return max(1, min(n, cap))
 
 
@@ -87,20 +87,25 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
                  solvable: bool = True) -> tuple[dict, dict]:
   """Runs the given episode indices; returns (records, timing). With
   `solvable`, each world's solvability and shortest path are added (see
-  eval/solvability.py) where the scenario has a concrete arena."""
+  eval/solvability.py) where the scenario has a concrete arena.
+
+  In a multi-process run (eval/pipeline/distributed.py) every process calls
+  this with the same arguments: each batch is split over the global mesh,
+  each process runs its share, and every process returns the records of all
+  the episodes (gathered at the end of each batch)."""
   env = envs.env_for(spec)
   run = envs.runner(env, spec.policy)
   episodes = np.asarray(episodes, np.int64)
   n = len(episodes)
   bs = int(min(n, batch_size)) if batch_size else default_batch_size(n)
-  ndev = jax.device_count()
+  ndev = jax.device_count()           # of every process in a multi-process run
   bs = -(-bs // ndev) * ndev          # whole worlds per device; the padding is dropped
   num_batches = -(-n // bs)
   out: dict[str, list] = {}
   t_compile = None
   t0 = time.perf_counter()
   bar = None
-  if progress:
+  if progress and distributed.is_coordinator():
     from tqdm import tqdm
     bar = tqdm(total=n, unit="ep", file=sys.stderr, desc="episodes", leave=False)
   for b in range(num_batches):
@@ -110,12 +115,13 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     eps = envs.shard_worlds(jnp.asarray(pad, jnp.int32))
     tb = time.perf_counter()
     rec = jax.block_until_ready(run(spec.params, keys, spec.scenario_config, spec.env_config,
-                                    None, eps)).columns()
+                                    None, eps))
+    rec = distributed.gather(rec).columns()   # every process's rows, on every process
     if t_compile is None:
       t_compile = time.perf_counter() - tb
     extra = envs.solvability_columns(env, keys, spec.scenario_config, eps) if solvable else None
     if extra is not None:
-      rec = dict(rec, **extra)
+      rec = dict(rec, **distributed.gather(extra))
     for k, v in rec.items():
       out.setdefault(k, []).append(np.asarray(v)[: len(idx)])
     if bar is not None:

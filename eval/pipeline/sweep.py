@@ -31,7 +31,7 @@ import numpy as np
 
 import policies
 from eval.output import results
-from eval.pipeline import envs, rollout
+from eval.pipeline import distributed, envs, rollout
 from eval.pipeline import spec as config_lib
 from eval.pipeline.evaluation import annotate, build_summary
 from mjx_env import struct
@@ -154,11 +154,26 @@ def default_cells_per_call(num_cells: int, num_episodes: int, max_worlds: int) -
 
 
 def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | None = None,
-        progress: bool = True) -> dict:
-  results.prepare_out_dir(out)
+        progress: bool = True) -> dict | None:
+  """Runs the cells not done yet, then writes sweep.parquet / sweep.json;
+  returns the sweep summary.
+
+  Every call's episodes are split over every device (envs.shard_worlds). In
+  a multi-process run (eval/pipeline/distributed.py) every process calls
+  this with the same arguments: process 0 checks the directory and decides
+  which cells are left (broadcast to the others), the episodes are split
+  over the global mesh, and process 0 alone writes cells and the summary;
+  the others return None."""
   man = manifest(sw, num_episodes, seed)
-  _check_resume(out, man)
-  todo = [i for i in range(len(sw.cells)) if not cell_done(out, i)]
+
+  def done_cells():
+    results.prepare_out_dir(out)
+    _check_resume(out, man)
+    return [cell_done(out, i) for i in range(len(sw.cells))]
+
+  done = distributed.coordinator_first(done_cells, len(sw.cells))
+  todo = [i for i in range(len(sw.cells)) if not done[i]]
+  lead = distributed.is_coordinator()
   if max_worlds is None:
     max_worlds = 4096 if jax.default_backend() == "cpu" else 1 << 17
   per_call = default_cells_per_call(len(sw.cells), num_episodes, max_worlds)
@@ -167,9 +182,14 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
                       "worlds in one cell; raise --max-worlds")
   env = envs.env_for(sw.base)
   grid_run = envs.grid_runner(env, sw.base.policy)
-  keys = rollout.episode_keys(seed, np.arange(num_episodes))
+  # The episodes, padded to whole worlds per device and split over every device (of every
+  # process in a multi-process run); one device: the episodes as they are. The padding is dropped.
+  ndev = jax.device_count()
+  pad = np.arange(-(-num_episodes // ndev) * ndev)
+  keys = envs.shard_worlds(rollout.episode_keys(seed, pad))
+  episodes = envs.shard_worlds(jnp.asarray(pad, jnp.int32))
   bar = None
-  if progress and todo:
+  if progress and todo and lead:
     from tqdm import tqdm
     bar = tqdm(total=len(sw.cells), initial=len(sw.cells) - len(todo), unit="cell",
                file=sys.stderr, desc="cells", leave=False)
@@ -179,14 +199,16 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
     padded = chunk + [chunk[-1]] * (per_call - len(chunk))
     cs = [sw.cells[i] for i in padded]
     recs = grid_run(_stack([c.params for c in cs]), keys, _stack([c.scenario_config for c in cs]),
-                    _stack([c.env_config for c in cs]), None, jnp.arange(num_episodes, dtype=jnp.int32))
-    recs = recs.columns()
+                    _stack([c.env_config for c in cs]), None, episodes)
+    recs = distributed.gather(recs).columns()
     for j, i in enumerate(chunk):
-      rec = {k: v[j] for k, v in recs.items()}
+      rec = {k: v[j][:num_episodes] for k, v in recs.items()}
       cell = sw.cells[i]
-      extra = envs.solvability_columns(env, keys, cell.scenario_config, np.arange(num_episodes))
+      extra = envs.solvability_columns(env, keys, cell.scenario_config, episodes)
       if extra is not None:
-        rec.update(jax.tree.map(np.asarray, extra))
+        rec.update({k: v[:num_episodes] for k, v in distributed.gather(extra).items()})
+      if not lead:
+        continue
       rec = annotate(rec, np.arange(num_episodes), cell)
       d = cell_dir(out, i)
       os.makedirs(d, exist_ok=True)
@@ -199,6 +221,8 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
   if bar is not None:
     bar.close()
   wall = time.perf_counter() - t0
+  if not lead:
+    return None
   return finalize(sw, num_episodes, seed, out, wall, len(todo))
 
 
