@@ -8,7 +8,8 @@ same command resumes it; an incomplete setup is one line and exit status 2.
 Compiles dominate: a process other than 0 never reads CPU programs from the
 compile cache (JAX keys them by process), so every launch compiles there.
 So there are three launches: the eval on 2 processes and the sweep on 3
-start together, the sweep's rerun after its kill; the one-process references
+start together, the sweep's rerun after its kill (on 2 processes, so a
+resume with another process count is covered too); the one-process references
 run in this process meanwhile.
 """
 import concurrent.futures
@@ -130,7 +131,9 @@ def _killed_then_resumed(d, stop) -> dict:
   got["done_bytes"] = {c: _bytes(out / "cells" / c / "episodes.parquet") for c in got["done"]}
   got["first"] = first.stat()
   assert not stop.is_set(), "stopped"
-  got["rerun"] = Run(3, SWEEP, str(out), d / "rerun")
+  # the rerun on 2 processes: a resume need not use the killed run's process
+  # count (and it is one compile fewer than 3)
+  got["rerun"] = Run(2, SWEEP, str(out), d / "rerun")
   got["rerun"].wait()
   return got
 
