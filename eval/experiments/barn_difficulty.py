@@ -133,7 +133,6 @@ def plot(a: dict, path: str) -> str:
   import matplotlib
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
-  from eval.output.figures import _save
   labels = list(a["runs"])
   fig, axes = plt.subplots(1, len(PLOTTED), figsize=(5.2 * len(PLOTTED), 4.0), squeeze=False)
   for ax, m in zip(axes[0], PLOTTED):
@@ -166,7 +165,7 @@ def plot(a: dict, path: str) -> str:
   fig.suptitle("BARN: success per world against difficulty (dots: worlds; line: quintiles, 95 % Wilson)",
                fontsize=9)
   fig.tight_layout()
-  return _save(fig, path)
+  return results.write_png(path, fig)
 
 
 def parser() -> argparse.ArgumentParser:

@@ -230,8 +230,5 @@ def animation(path: str, traj: dict, record: dict, world: dict, radius: float, l
 
 
 def _save(fig, path: str) -> str:
-  tmp = path + ".tmp.png"
-  fig.savefig(tmp, dpi=110)
-  plt.close(fig)
-  os.replace(tmp, path)
-  return path
+  from eval.output.results import write_png
+  return write_png(path, fig)

@@ -104,6 +104,20 @@ def write_text(path: str, text: str) -> None:
   atomic_write(path, w)
 
 
+def write_png(path: str, fig, dpi: int = 110) -> str:
+  """A matplotlib figure as a PNG, atomically; the figure is closed."""
+  import matplotlib.pyplot as plt
+
+  def w(tmp):
+    with open(tmp, "wb") as f:
+      fig.savefig(f, format="png", dpi=dpi)
+  try:
+    atomic_write(path, w)
+  finally:
+    plt.close(fig)
+  return path
+
+
 def write_json(path: str, obj) -> None:
   write_text(path, json.dumps(jsonable(obj), indent=2, sort_keys=False, allow_nan=False) + "\n")
 

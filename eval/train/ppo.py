@@ -299,15 +299,7 @@ def plot_curve(rows: list[dict], path: str, title: str) -> None:
   a2.legend(loc="best")
   fig.suptitle(title, fontsize=9)
   fig.tight_layout()
-  buf = io.BytesIO()
-  fig.savefig(buf, format="png", dpi=110)
-  plt.close(fig)
-  data = buf.getvalue()
-
-  def w(tmp):
-    with open(tmp, "wb") as f:
-      f.write(data)
-  _results().atomic_write(path, w)
+  _results().write_png(path, fig)
 
 
 # ---- saving -----------------------------------------------------------------

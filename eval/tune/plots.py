@@ -7,7 +7,6 @@ candidate, as a fraction of each range). Matplotlib with the Agg backend,
 written atomically."""
 from __future__ import annotations
 
-import io
 
 import matplotlib
 
@@ -66,13 +65,4 @@ def plot_tuning(path: str, summary: dict, rows: list) -> str:
   fig.suptitle(f"batchnav tune: {summary['policy']} on {summary['scenario']} ({summary['robot']}), "
                f"CMA-ES P = {summary['search']['population']}", fontsize=9)
   fig.tight_layout()
-  buf = io.BytesIO()
-  fig.savefig(buf, format="png", dpi=110)
-  plt.close(fig)
-  data = buf.getvalue()
-
-  def w(tmp):
-    with open(tmp, "wb") as f:
-      f.write(data)
-  results.atomic_write(path, w)
-  return path
+  return results.write_png(path, fig)
