@@ -30,3 +30,44 @@ def robot(clutter_env):
 @pytest.fixture(scope="session")
 def jit_reset(clutter_env):
   return jax.jit(clutter_env.reset)
+
+
+# `BATCHNAV_COMPILE_LOG=FILE pytest ...` appends one line per XLA compile done
+# in the test processes (test id, program, seconds; "hit" for a program read
+# from the compile cache), to find the tests that compile what others could share.
+_LOG = os.environ.get("BATCHNAV_COMPILE_LOG")
+if _LOG:
+  import logging
+  import re
+
+  _current = {"test": "(collection)"}
+
+  class _CompileLog(logging.Handler):
+    _miss = re.compile(r"CACHE MISS for '[^']+' with key '([^']+)'")
+    _done = re.compile(r"Finished XLA compilation of (\S+) in ([0-9.]+) sec")
+    _hit = re.compile(r"cache hit for '([^']+)' with key '([^']+)'")
+    key = "-"
+
+    def emit(self, record):
+      msg = record.getMessage()
+      if m := self._miss.search(msg):
+        self.key = m.group(1)
+        return
+      if m := self._done.search(msg):
+        line, self.key = f"{m.group(1)}\t{m.group(2)}\t{self.key}", "-"
+      elif m := self._hit.search(msg):
+        line = f"{m.group(1)}\thit\t{m.group(2)}"
+      else:
+        return
+      with open(_LOG, "a") as f:
+        f.write(f"{_current['test']}\t{line}\n")
+
+  jax.config.update("jax_log_compiles", True)
+  _handler = _CompileLog()
+  for name in ("jax._src.dispatch", "jax._src.compiler"):
+    lg = logging.getLogger(name)
+    lg.addHandler(_handler)
+    lg.setLevel(logging.DEBUG)
+
+  def pytest_runtest_logstart(nodeid, location):   # before the test's fixtures are set up
+    _current["test"] = nodeid

@@ -41,20 +41,38 @@ def planar_spec():
 
 
 def test_batch_size_independence(short_spec, planar_spec):
-  """Episode i's record is bitwise the same in a batch of 1, 7 or 1024, in
-  chunks, and out of order. (MJX for 1 and 7; the 1024-world batch on the
+  """Episode i's record is bitwise the same in a batch of 1, 8 or 1024, in
+  chunks, and out of order. (MJX for 1 and 8; the 1024-world batch on the
   planar backend, whose rollout machinery is the same, to keep CI short.)"""
-  r7, _ = evaluation.run_episodes(short_spec, np.arange(7), 0, batch_size=7, solvable=False)
+  r8, t8 = evaluation.run_episodes(short_spec, np.arange(7), 0, solvable=False)
+  assert t8["batch_size"] == 8     # 7 episodes padded to the 8-world bucket
   r1, _ = evaluation.run_episodes(short_spec, np.arange(7), 0, batch_size=1, solvable=False)
-  _same(r7, r1)
-  rev, _ = evaluation.run_episodes(short_spec, np.arange(6, -1, -1), 0, batch_size=7, solvable=False)
-  _same(r7, {k: v[::-1] for k, v in rev.items()})
-  p7, _ = evaluation.run_episodes(planar_spec, np.arange(7), 0, batch_size=7, solvable=False)
+  _same(r8, r1)
+  rev, _ = evaluation.run_episodes(short_spec, np.arange(6, -1, -1), 0, solvable=False)
+  _same(r8, {k: v[::-1] for k, v in rev.items()})
+  p8, _ = evaluation.run_episodes(planar_spec, np.arange(7), 0, solvable=False)
   p3, _ = evaluation.run_episodes(planar_spec, np.arange(7), 0, batch_size=3, solvable=False)  # 3+3+1 padded
   big, _ = evaluation.run_episodes(planar_spec, np.arange(1024), 0, batch_size=1024, solvable=False)
-  _same(p7, p3)
-  _same(p7, {k: v[:7] for k, v in big.items()})
+  _same(p8, p3)
+  _same(p8, {k: v[:7] for k, v in big.items()})
   assert sum(metrics.outcome_counts(big["outcome"]).values()) == 1024
+
+
+def test_nearby_episode_counts_share_one_program(planar_spec):
+  """2, 5 and 8 episodes run in the same 8-world bucket: one compile, not three,
+  and the shorter runs are the longer run's first episodes."""
+  env = envs.env_for(planar_spec)
+  run = envs.runner(env, planar_spec.policy)
+  recs = {2: evaluation.run_episodes(planar_spec, np.arange(2), 0, solvable=False)}
+  compiled = run._cache_size()
+  recs.update({n: evaluation.run_episodes(planar_spec, np.arange(n), 0, solvable=False) for n in (5, 8)})
+  assert {t["batch_size"] for _, t in recs.values()} == {8}
+  assert run._cache_size() == compiled
+  _same({k: v[:2] for k, v in recs[8][0].items()}, recs[2][0])
+  assert [evaluation.batch_bucket(n) for n in (1, 8, 9, 15, 16, 17, 1000, 4096, 10000)] == \
+      [8, 8, 9, 15, 16, 18, 1024, 4096, 10240]
+  for n in range(9, 5000, 7):
+    assert n <= evaluation.batch_bucket(n) < 1.125 * n
 
 
 def test_same_command_twice_identical_files(tmp_path):
@@ -103,20 +121,20 @@ def test_results_record_prng_and_versions(short_spec):
   assert v["jax_prng_impl"] == "threefry2x32"
 
 
-def test_nan_world_is_quarantined(short_spec):
+def test_nan_world_is_quarantined(planar_spec):
   """A NaN in one world: that episode is numerical_failure from its first
   non-finite step and frozen; every other world is bitwise unchanged; the
   summary stays finite and leaves it out of the other denominators."""
-  env = envs.env_for(short_spec)
+  env = envs.env_for(planar_spec)
   pol = policies.get("state_machine")
   run = rollout.make_runner(env, pol)
   keys = rollout.episode_keys(0, np.arange(5))
   worlds = jax.vmap(lambda k: env.generate_world(mjx_env.world_key(k)))(keys)
-  clean = run(short_spec.params, keys, None, None, worlds).columns()
+  clean = run(planar_spec.params, keys, None, None, worlds).columns()
   # A NaN radius of pillar 0 in world 2, after the start: the robot's clearance
   # (and everything downstream) becomes NaN at the first physics step.
   bad = worlds.replace(pillar_radius=worlds.pillar_radius.at[2, 0].set(jnp.nan))
-  rec = run(short_spec.params, keys, None, None, bad).columns()
+  rec = run(planar_spec.params, keys, None, None, bad).columns()
   assert rec["outcome"][2] == NUMERICAL_FAILURE
   others = [0, 1, 3, 4]
   _same({k: v[others] for k, v in clean.items()}, {k: v[others] for k, v in rec.items()})
@@ -129,7 +147,7 @@ def test_nan_world_is_quarantined(short_spec):
     assert m["mean"] is None or np.isfinite(m["mean"])
 
 
-def test_nan_mid_episode_freezes_at_first_bad_step(short_spec):
+def test_nan_mid_episode_freezes_at_first_bad_step(planar_spec):
   """A controller that emits NaN after 1 s: the episode ends there, its state
   frozen at the last finite step."""
   from policies.base import Policy
@@ -141,16 +159,16 @@ def test_nan_mid_episode_freezes_at_first_bad_step(short_spec):
 
   bad_pol = Policy(name="nan_after_1s", params_cls=sm.params_cls, default_params=sm.default_params,
                    init=sm.init, act=act)
-  env = envs.env_for(short_spec)
+  env = envs.env_for(planar_spec)
   keys = rollout.episode_keys(0, np.arange(2))
-  rec = rollout.make_runner(env, bad_pol)(short_spec.params, keys).columns()
+  rec = rollout.make_runner(env, bad_pol)(planar_spec.params, keys).columns()
   assert np.all(rec["outcome"] == NUMERICAL_FAILURE)
   np.testing.assert_allclose(rec["duration_s"], 1.0, atol=1e-6)
   assert np.all(np.isfinite(rec["path_length_m"])) and np.all(rec["path_length_m"] > 0)
 
 
 def test_every_episode_once(planar_spec):
-  rec, _ = evaluation.run_episodes(planar_spec, np.arange(7), 0, batch_size=3, solvable=False)
+  rec, _ = evaluation.run_episodes(planar_spec, np.arange(7), 0, batch_size=3, solvable=False)  # 3+3+1
   assert list(rec["episode"]) == list(range(7))
   assert set(rec["outcome_name"]) <= set(OUTCOMES)
   assert sum(metrics.outcome_counts(rec["outcome"]).values()) == 7

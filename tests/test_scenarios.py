@@ -2,7 +2,8 @@
 
 Worlds are generated for the larger robot footprint (ROSbot 2, r = 0.12 m)
 once per config variant and shared by the tests through a module-scoped
-cache; each NavEnv smoke test compiles one reset + 3 steps, batch of 2."""
+cache; each NavEnv smoke test compiles one reset + 3 steps, batch of 2, on the
+planar backend and traces the same on MJX."""
 import math
 
 import jax
@@ -503,20 +504,30 @@ SMOKE_CONFIG = {"clutter": ClutterConfig(density=0.3, max_boxes=10, max_pillars=
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
 def test_navenv_smoke(name):
-  env = mjx_env.NavEnv(name, SMOKE_CONFIG.get(name),
-                       mjx_env.EnvConfig(robot=SMOKE_ROBOT.get(name, "turtlebot3_burger"), time_limit=5.0))
+  """Reset and 3 control steps through NavEnv: values on the planar backend
+  (one compile per scenario), and the same program traced on MJX, where an
+  unsupported collision pair or a shape error of the scenario's slots fails
+  at trace time (MJX values on clutter and maps: test_backends, test_maps)."""
+  def program(backend):
+    env = mjx_env.NavEnv(name, SMOKE_CONFIG.get(name),
+                         mjx_env.EnvConfig(robot=SMOKE_ROBOT.get(name, "turtlebot3_burger"), time_limit=5.0,
+                                           backend=backend))
 
-  def run(keys):
-    s0 = jax.vmap(env.reset)(keys)
+    def run(keys):
+      s0 = jax.vmap(env.reset)(keys)
 
-    def body(s, _):
-      return jax.vmap(env.step)(s, jnp.tile(jnp.array([0.1, 0.2]), (2, 1))), None
+      def body(s, _):
+        return jax.vmap(env.step)(s, jnp.tile(jnp.array([0.1, 0.2]), (2, 1))), None
 
-    s, _ = jax.lax.scan(body, s0, None, length=3)
-    return s0.pipeline_state.episode, s.pipeline_state.episode, s.obs
+      s, _ = jax.lax.scan(body, s0, None, length=3)
+      return s0.pipeline_state.episode, s.pipeline_state.episode, s.obs
+    return run
 
   keys = jax.random.split(jax.random.PRNGKey(5), 2)
-  ep0, ep, obs = _compile(run, keys)(keys)
+  ep0, ep, obs = _compile(program("planar"), keys)(keys)
+  shapes = jax.eval_shape(program("mjx"), keys)
+  assert jax.tree.map(lambda a: (a.shape, a.dtype), shapes) == \
+      jax.tree.map(lambda a: (a.shape, a.dtype), (ep0, ep, obs))
   assert np.all(np.asarray(ep.outcome) == mjx_env.RUNNING)     # 0.3 s in: nothing hit, nothing ended
   assert not np.any(ep.collided) and np.all(ep.min_clearance > 0)
   np.testing.assert_allclose(ep.time, 0.3, atol=1e-5)

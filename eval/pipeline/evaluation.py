@@ -30,19 +30,34 @@ BYTES_PER_WORLD = 120_000     # measured peak per world of a rollout on GPU (BEN
 MEMORY_FRACTION = 0.5         # of the accelerator's memory a batch may take
 
 
+def batch_bucket(n: int) -> int:
+  """The compiled batch for n worlds: at least 8, else n rounded up to one of
+  8..15 times a power of two (under 12.5% padding). Runs of nearby sizes
+  (2 or 7 episodes, 1,000 or 1,020) then share one compiled program, from
+  the process's cache or the persistent one, instead of compiling per size;
+  episode i's record does not depend on the batch it ran in."""
+  n = max(int(n), 1)
+  if n <= 8:
+    return 8
+  k = n.bit_length() - 4
+  return -(-n >> k) << k
+
+
 def default_batch_size(n: int) -> int:
   """Worlds per compiled batch when none is asked for: all n episodes at
   once where the accelerator's memory holds them (MEMORY_FRACTION of it at
-  BYTES_PER_WORLD each), else as many as fit; DEFAULT_BATCH on CPU."""
+  BYTES_PER_WORLD each), else as many as fit; DEFAULT_BATCH on CPU. Rounded
+  up to `batch_bucket` where that stays within the cap."""
   dev = jax.local_devices()[0]
   try:
     limit = (dev.memory_stats() or {}).get("bytes_limit")
   except Exception:
     limit = None
   if dev.platform == "cpu" or not limit:
-    return min(n, DEFAULT_BATCH)
-  cap = int(limit * MEMORY_FRACTION / BYTES_PER_WORLD) * jax.device_count()  # every process's devices
-  return max(1, min(n, cap))
+    cap = DEFAULT_BATCH
+  else:
+    cap = max(1, int(limit * MEMORY_FRACTION / BYTES_PER_WORLD) * jax.device_count())  # every process's devices
+  return min(batch_bucket(min(n, cap)), cap)
 
 
 @dataclasses.dataclass

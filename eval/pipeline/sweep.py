@@ -33,7 +33,7 @@ import policies
 from eval.output import results
 from eval.pipeline import distributed, envs, rollout
 from eval.pipeline import spec as config_lib
-from eval.pipeline.evaluation import annotate, build_summary
+from eval.pipeline.evaluation import annotate, batch_bucket, build_summary
 from mjx_env import struct
 from mjx_env.struct import ConfigError
 
@@ -176,16 +176,18 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
   lead = distributed.is_coordinator()
   if max_worlds is None:
     max_worlds = 4096 if jax.default_backend() == "cpu" else 1 << 17
-  per_call = default_cells_per_call(len(sw.cells), num_episodes, max_worlds)
   if num_episodes > max_worlds:
     raise ConfigError(f"--num-episodes={num_episodes}: more than --max-worlds={max_worlds} "
                       "worlds in one cell; raise --max-worlds")
+  # The episodes, padded to the batch bucket (evaluation.batch_bucket: nearby episode counts
+  # share one compiled program) and to whole worlds per device, split over every device (of
+  # every process in a multi-process run). The padding is dropped.
+  ndev = jax.device_count()
+  n_pad = max(num_episodes, min(batch_bucket(num_episodes), max_worlds))
+  pad = np.arange(-(-n_pad // ndev) * ndev)
+  per_call = default_cells_per_call(len(sw.cells), len(pad), max_worlds)
   env = envs.env_for(sw.base)
   grid_run = envs.grid_runner(env, sw.base.policy)
-  # The episodes, padded to whole worlds per device and split over every device (of every
-  # process in a multi-process run); one device: the episodes as they are. The padding is dropped.
-  ndev = jax.device_count()
-  pad = np.arange(-(-num_episodes // ndev) * ndev)
   keys = envs.shard_worlds(rollout.episode_keys(seed, pad))
   episodes = envs.shard_worlds(jnp.asarray(pad, jnp.int32))
   bar = None
