@@ -19,7 +19,7 @@ N = 6
 def eval_dir(tmp_path_factory):
   out = str(tmp_path_factory.mktemp("eval"))
   rc = cli.main(["eval", "--num-episodes", str(N), "--seed", "3", "--out", out, "--no-plots",
-                 "--quiet", "--set", "time_limit=20"])
+                 "--quiet", "--set", "time_limit=20", "--set", "env.backend=planar"])
   assert rc == 0
   return out
 

@@ -435,7 +435,8 @@ GOALS = np.array([[1.5, 1.0], [1.0, -1.5], [-1.0, 1.0], [0.5, 2.0]], np.float32)
 def open_env():
   sc = clutter.ClutterConfig(max_boxes=0, max_pillars=1, boxes_min=0, boxes_max=0,
                              pillars_min=0, pillars_max=1)
-  return mjx_env.NavEnv("clutter", sc, mjx_env.EnvConfig(time_limit=20.0, stuck_time=3600.0))
+  return mjx_env.NavEnv("clutter", sc, mjx_env.EnvConfig(time_limit=20.0, stuck_time=3600.0,
+                                                        backend="planar"))   # controller behaviour: the cheap compile
 
 
 def open_worlds(env):
@@ -480,7 +481,7 @@ def test_rosbot_ranges_in_the_env_veers_right_of_a_left_obstacle():
   sc = clutter.ClutterConfig(max_boxes=0, max_pillars=1, boxes_min=0, boxes_max=0,
                              pillars_min=0, pillars_max=1)
   env = mjx_env.NavEnv("clutter", sc, mjx_env.EnvConfig(robot="rosbot2", time_limit=3.0,
-                                                        stuck_time=3600.0))
+                                                        stuck_time=3600.0, backend="planar"))
   w = world_lib.empty(sc.num_boxes, sc.num_pillars).replace(
       pillar_valid=jnp.array([True]), pillar_pos=jnp.array([[0.75, 0.15]], jnp.float32),
       pillar_radius=jnp.array([0.1], jnp.float32), goal=jnp.array([50.0, 0.0], jnp.float32))

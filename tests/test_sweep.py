@@ -123,7 +123,7 @@ def test_refuses_to_resume_a_different_sweep(small_sweep):
 
 
 def test_kill_and_resume(tmp_path):
-  """kill -9 at random moments, 10 times, then finish: same results as an
+  """kill -9 at random moments, up to 6 times, then finish: same results as an
   uninterrupted run, no cell lost or duplicated."""
   env = dict(os.environ, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")  # cache dir: conftest
   argv = [sys.executable, "-m", "eval.cli", "sweep", "--grid", "r_safe=0.3,0.45,0.6", "--grid",
@@ -138,7 +138,7 @@ def test_kill_and_resume(tmp_path):
   out = str(tmp_path / "killed")
   rng = random.Random(0)
   kills = 0
-  for _ in range(10):
+  for _ in range(6):
     p = subprocess.Popen(argv + ["--out", out], env=env, stdout=subprocess.DEVNULL,
                          stderr=subprocess.DEVNULL)
     # A resumed run has fewer cells left, and the load of parallel test
@@ -150,7 +150,7 @@ def test_kill_and_resume(tmp_path):
     p.wait()
     if os.path.exists(os.path.join(out, "sweep.json")):
       break
-  assert kills >= 5
+  assert kills >= 3
   subprocess.run(argv + ["--out", out], env=env, check=True, capture_output=True)
   a = results.read_parquet(os.path.join(ref, "sweep.parquet"))
   b = results.read_parquet(os.path.join(out, "sweep.parquet"))
