@@ -17,7 +17,7 @@ run: $(STAMP)
 	$(BIN)/batchnav eval --scenario clutter --policy state_machine --out results/default
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n auto --dist loadfile
+	$(BIN)/python -m pytest -q -n auto --dist loadgroup --no-loadscope-reorder
 
 bench: $(STAMP)
 	$(BIN)/batchnav bench --batch-sizes 64 --lidar-batches 256 --baseline-episodes 4 --time-limit 10

@@ -17,6 +17,27 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 import mjx_env  # noqa: E402
 
 
+# Scheduling (`make test` runs `-n auto --dist loadgroup --no-loadscope-reorder`): each file is one
+# group, so its module-scoped compiles happen once, on one worker. The README
+# and docs pages share a group: they run many of the same commands, and run
+# one after the other in one process they reuse each other's compiles instead
+# of compiling them at the same time on two workers. The longest groups are
+# handed out first so that no long file starts last.
+SHARED_GROUPS = {"test_readme": "pages", "test_docs_commands": "pages"}
+FIRST = ("pages", "test_distributed", "test_wheeled", "test_guarantees", "test_sweep", "test_tune",
+         "test_maps", "test_backends", "test_env", "test_sharding", "test_learned", "test_cmujoco_reference")
+
+
+def pytest_collection_modifyitems(config, items):
+  def group(item):
+    mod = item.module.__name__.rsplit(".", 1)[-1]
+    return SHARED_GROUPS.get(mod, mod)
+  for item in items:
+    item.add_marker(pytest.mark.xdist_group(group(item)))
+  rank = {g: i for i, g in enumerate(FIRST)}
+  items.sort(key=lambda it: rank.get(group(it), len(FIRST)))   # stable: file order within a group
+
+
 @pytest.fixture(scope="session")
 def clutter_env():
   return mjx_env.make("clutter")
