@@ -11,7 +11,7 @@ import sys, numpy as np, jax
 from eval.pipeline import spec as config
 from eval.pipeline import evaluation
 spec = config.resolve(sets=["time_limit=3", "env.backend=planar"])
-rec, _ = evaluation.run_episodes(spec, np.arange(10), 0, batch_size=10, solvable=False)
+rec, _ = evaluation.run_episodes(spec, np.arange(8), 0, solvable=False)
 assert jax.device_count() == int(sys.argv[2]), jax.devices()
 np.savez(sys.argv[1], **{k: v for k, v in rec.items() if v.dtype.kind != "U"})
 """
@@ -19,7 +19,11 @@ np.savez(sys.argv[1], **{k: v for k, v in rec.items() if v.dtype.kind != "U"})
 
 def _run(tmp_path, devices):
   out = str(tmp_path / f"rec{devices}.npz")
-  env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
+  # One device keeps the suite's XLA flags (part of the compile cache key), so
+  # it reuses the program test_guarantees compiles for the same spec and batch.
+  env = dict(os.environ)
+  if devices > 1:
+    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices} {env.get('XLA_FLAGS', '')}"
   subprocess.run([sys.executable, "-c", SCRIPT, out, str(devices)], env=env, check=True,
                  capture_output=True)
   return dict(np.load(out))
@@ -30,7 +34,7 @@ def test_four_devices_match_one(tmp_path):
   assert sorted(one) == sorted(four)
   for k in one:
     np.testing.assert_array_equal(one[k], four[k], err_msg=k)
-  assert len(one["outcome"]) == 10
+  assert len(one["outcome"]) == 8
 
 
 def test_bench_scaling_run_on_two_devices(tmp_path):

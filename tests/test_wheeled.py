@@ -6,6 +6,8 @@ One jitted, vmapped 20 s rollout per robot serves every scenario (8 worlds x
 commands in one batch); one jitted, vmapped mjx.step per robot serves the
 MJX-vs-C comparison. Small slot budget (2 boxes, 1 pillar) keeps compiles short.
 """
+import copy
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -98,27 +100,45 @@ def _scenarios(robot):
 
 
 def _rollout_fn(drive):
+  """run(floor, worlds, cmds, limited), floor = _floor(a drive): what the
+  floor's friction changes (the model's geom_friction, the settled height and
+  tilt, the loaded rolling radius) is an argument, so the slippery floor
+  reuses the normal floor's compile."""
   robot = drive.robot
 
-  def one(world, cmds, limited):
-    d0 = drive.init(world)
+  def one(floor, world, cmds, limited):
+    drive_f = copy.copy(drive)
+    for k, v in floor.items():
+      object.__setattr__(drive_f, k, v)
+    return _one(drive_f, robot, world, cmds, limited)
 
-    def f(carry, x):
-      d, twist, odom = carry
-      cmd, lim_k, k = x
-      tw = jnp.where(lim_k, limit_twist(robot, cmd, twist, DT), cmd)
-      d1 = drive.step(world, d, tw, (k + 1).astype(jnp.float32) * DT)
-      odom1 = drive.odometry(d, d1, odom)
-      q = d1.qpos[3:7]
-      cos_tilt = 1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2)
-      frc = jnp.max(jnp.abs(d1.actuator_force)) / drive.torque_max
-      fin = jnp.all(jnp.isfinite(d1.qpos)) & jnp.all(jnp.isfinite(d1.qvel))
-      return (d1, tw, odom1), (drive.pose(d1), drive.twist(d1), tw, odom1, cos_tilt, frc, fin)
+  return jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0)))
 
-    _, out = jax.lax.scan(f, (d0, jnp.zeros(2), jnp.zeros(3)), (cmds, limited, jnp.arange(T_STEPS)))
-    return (drive.pose(d0),) + out
 
-  return jax.jit(jax.vmap(one))
+FLOOR = ("model", "rest_z", "rest_quat", "rolling_radius")
+
+
+def _floor(drive):
+  return {k: getattr(drive, k) for k in FLOOR}
+
+
+def _one(drive, robot, world, cmds, limited):
+  d0 = drive.init(world)
+
+  def f(carry, x):
+    d, twist, odom = carry
+    cmd, lim_k, k = x
+    tw = jnp.where(lim_k, limit_twist(robot, cmd, twist, DT), cmd)
+    d1 = drive.step(world, d, tw, (k + 1).astype(jnp.float32) * DT)
+    odom1 = drive.odometry(d, d1, odom)
+    q = d1.qpos[3:7]
+    cos_tilt = 1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2)
+    frc = jnp.max(jnp.abs(d1.actuator_force)) / drive.torque_max
+    fin = jnp.all(jnp.isfinite(d1.qpos)) & jnp.all(jnp.isfinite(d1.qvel))
+    return (d1, tw, odom1), (drive.pose(d1), drive.twist(d1), tw, odom1, cos_tilt, frc, fin)
+
+  _, out = jax.lax.scan(f, (d0, jnp.zeros(2), jnp.zeros(3)), (cmds, limited, jnp.arange(T_STEPS)))
+  return (drive.pose(d0),) + out
 
 
 NAMES = ("pose0", "pose", "twist", "applied", "odom", "cos_tilt", "force", "finite")
@@ -130,12 +150,17 @@ def sim(request):
   robot = robots.get(request.param)
   drive = WheeledDrive(robot, NB, NP, DT)
   worlds, cmds, lim = _scenarios(robot)
-  out = dict(zip(NAMES, jax.device_get(_rollout_fn(drive)(worlds, cmds, lim))))
-  # The gentle and the aggressive drive again on a slippery floor.
+  run = _rollout_fn(drive)
+  out = dict(zip(NAMES, jax.device_get(run(_floor(drive), worlds, cmds, lim))))
+  # The gentle and the aggressive drive again on a slippery floor, padded to
+  # the same batch (the same compiled program).
   slippery = WheeledDrive(robot, NB, NP, DT, floor_friction=SLIPPERY)
-  sel = np.array([I_GENTLE, I_AGGR])
+  for k in ("track", "track_factor", "wheelbase", "wheel_radius", "kv", "torque_max", "wheel_speed_max"):
+    assert getattr(slippery, k) == getattr(drive, k), k   # not in FLOOR: must not differ
+  sel = np.array([I_GENTLE, I_AGGR] + [I_GENTLE] * (len(cmds) - 2))
   sub = jax.tree.map(lambda a: a[sel], (worlds, cmds, lim))
-  out_slip = dict(zip(NAMES, jax.device_get(_rollout_fn(slippery)(*sub))))
+  out_slip = dict(zip(NAMES, jax.device_get(run(_floor(slippery), *sub))))
+  out_slip = {k: v[:2] for k, v in out_slip.items()}
   return drive, worlds, out, out_slip
 
 
