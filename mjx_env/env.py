@@ -57,7 +57,8 @@ class EnvConfig:
   solver_iterations: int = S(8, lo=1, hi=100,
                              doc="MJX constraint solver iterations (kinematic drive on the mjx backend)")
   control_period: float = S(0.1, lo=1e-3, hi=10.0, doc="sense-and-act period [s], a multiple of physics_dt")
-  time_limit: float = S(60.0, lo=0.1, hi=3600.0, doc="episode time limit [s]")
+  time_limit: float = P(60.0, lo=0.1, hi=3600.0,
+                        doc="episode time limit [s] (traced: runs of any limit share one compiled program)")
   terminate_on_collision: bool = S(False, doc="end the episode at the first contact")
   stuck_speed: float = P(0.02, lo=0.0, hi=10.0, doc="stuck: average speed below this ...[m/s]")
   stuck_time: float = P(10.0, lo=0.1, hi=3600.0, doc="... over this long [s]")
@@ -82,12 +83,16 @@ class EnvConfig:
     return int(round(self.control_period / self.physics_dt))
 
   @property
-  def num_physics_steps(self) -> int:
-    return int(round(self.time_limit / self.physics_dt))
+  def num_physics_steps(self):
+    """Physics steps in the time limit: an int, or an int32 array when the
+    limit is traced (inside a compiled program)."""
+    if isinstance(self.time_limit, (int, float)):
+      return int(round(self.time_limit / self.physics_dt))
+    return jnp.round(jnp.asarray(self.time_limit, jnp.float32) / self.physics_dt).astype(jnp.int32)
 
   @property
-  def num_control_steps(self) -> int:
-    """Control steps that cover the time limit (the rollout's scan length)."""
+  def num_control_steps(self):
+    """Control steps that cover the time limit (an int, or int32 when traced)."""
     return -(-self.num_physics_steps // self.substeps)
 
   def check(self, prefix="env."):

@@ -21,11 +21,13 @@ import mjx_env  # noqa: E402
 # group, so its module-scoped compiles happen once, on one worker. The README
 # and docs pages share a group: they run many of the same commands, and run
 # one after the other in one process they reuse each other's compiles instead
-# of compiling them at the same time on two workers. The longest groups are
-# handed out first so that no long file starts last.
-SHARED_GROUPS = {"test_readme": "pages", "test_docs_commands": "pages"}
-FIRST = ("pages", "test_distributed", "test_wheeled", "test_guarantees", "test_sweep", "test_tune",
-         "test_maps", "test_backends", "test_env", "test_sharding", "test_learned", "test_cmujoco_reference")
+# of compiling them at the same time on two workers. So do the files that run
+# the default clutter programs (guarantees, backends, sharding). The longest
+# groups are handed out first so that no long file starts last.
+SHARED_GROUPS = {"test_readme": "pages", "test_docs_commands": "pages",
+                 "test_guarantees": "rollouts", "test_backends": "rollouts", "test_sharding": "rollouts"}
+FIRST = ("pages", "test_distributed", "rollouts", "test_wheeled", "test_sweep", "test_learned", "test_env",
+         "test_cmujoco_reference", "test_tune", "test_maps", "test_scenarios", "test_dwa")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -81,12 +81,15 @@ def test_contact_onset_and_sliding_agree(pair):
 
 def test_outcomes_agree_on_clutter():
   """Paired outcomes on a small batch of clutter worlds (the 2,000-episode
-  comparison is in docs/backends.md)."""
+  comparison is in docs/backends.md). The default 8-world batch: the time
+  limit is traced, so these are the programs test_guarantees runs."""
   from eval.pipeline import spec as config_lib
   from eval.pipeline import evaluation
   recs = {}
   for be in ("mjx", "planar"):
-    spec = config_lib.resolve(sets=["time_limit=20", f"env.backend={be}"])
-    recs[be], _ = evaluation.run_episodes(spec, np.arange(16), 0, batch_size=16, solvable=False)
+    spec = config_lib.resolve(sets=["time_limit=40", f"env.backend={be}"])
+    recs[be], t = evaluation.run_episodes(spec, np.arange(8), 0, solvable=False)
+    assert t["batch_size"] == 8
   agree = np.mean(recs["mjx"]["outcome"] == recs["planar"]["outcome"])
-  assert agree >= 14 / 16, agree
+  assert agree >= 7 / 8, (recs["mjx"]["outcome"], recs["planar"]["outcome"])
+  assert len(set(recs["planar"]["outcome"])) > 1   # not all one outcome (e.g. all timeouts)

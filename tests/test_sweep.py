@@ -31,7 +31,7 @@ N = 4
     (["r_safe=0.3,,0.5"], "empty value"),
     (["r_safe=a,b"], "r_safe"),
     (["nope=1,2"], "nope"),
-    (["time_limit=5,10"], "static"),
+    (["physics_dt=0.01,0.005"], "static"),
     (["r_safe=0.3,0.3"], "repeated"),
     (["r_safe=0.3,0.5", "r_safe=0.4,0.6"], "twice"),
     (["r_stop=0.1,0.6"], "r_stop"),          # a cell violating r_stop < r_safe

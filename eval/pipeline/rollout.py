@@ -110,9 +110,10 @@ def make_runner(env: NavEnv, policy, chunk: int = CHUNK):
 
 def _batched(env, policy, chunk, scenario_axis=False):
   init, step = episode_fn(env, policy)
-  max_iters = -(-env.config.num_control_steps // chunk) + 1
 
   def run(params, keys, scenario_config=None, config=None, worlds=None, episodes=None):
+    # The limit comes from the traced config, so runs of any time limit share this program.
+    max_iters = -(-(env.config if config is None else config).num_control_steps // chunk) + 1
     state, mem = jax.vmap(init, in_axes=(None, 0, None, None, 0, 0))(
         params, keys, scenario_config, config, worlds, episodes)
     bstep = jax.vmap(step, in_axes=(None, 0, 0, None))
