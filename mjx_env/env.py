@@ -86,8 +86,8 @@ class EnvConfig:
   def num_physics_steps(self):
     """Physics steps in the time limit: an int, or an int32 array when the
     limit is traced (inside a compiled program)."""
-    if isinstance(self.time_limit, (int, float)):
-      return int(round(self.time_limit / self.physics_dt))
+    if not isinstance(self.time_limit, jax.core.Tracer):   # a number (Python or numpy): static lengths
+      return int(round(float(self.time_limit) / self.physics_dt))
     return jnp.round(jnp.asarray(self.time_limit, jnp.float32) / self.physics_dt).astype(jnp.int32)
 
   @property

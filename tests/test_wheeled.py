@@ -104,13 +104,11 @@ def _rollout_fn(drive):
   floor's friction changes (the model's geom_friction, the settled height and
   tilt, the loaded rolling radius) is an argument, so the slippery floor
   reuses the normal floor's compile."""
-  robot = drive.robot
-
   def one(floor, world, cmds, limited):
     drive_f = copy.copy(drive)
     for k, v in floor.items():
       object.__setattr__(drive_f, k, v)
-    return _one(drive_f, robot, world, cmds, limited)
+    return _one(drive_f, world, cmds, limited)
 
   return jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0)))
 
@@ -122,7 +120,8 @@ def _floor(drive):
   return {k: getattr(drive, k) for k in FLOOR}
 
 
-def _one(drive, robot, world, cmds, limited):
+def _one(drive, world, cmds, limited):
+  robot = drive.robot
   d0 = drive.init(world)
 
   def f(carry, x):
