@@ -112,6 +112,15 @@ def test_default_controllers_skip_failing_checks():
   assert not ran & skipped
 
 
+def test_named_controller_failing_checks_refused_or_skipped():
+  with pytest.raises(ConfigError, match="rosbot_ranges on open"):
+    leaderboard.plan("state_machine,rosbot_ranges", "open", None, 2, 0, ["env.backend=planar"])
+  pl = leaderboard.plan("state_machine,rosbot_ranges", "open", None, 2, 0, ["env.backend=planar"],
+                        skip_incompatible=True)
+  assert set(pl.entries) == {("open", "state_machine")}
+  assert [x["policy"] for x in pl.skipped] == ["rosbot_ranges"]
+
+
 def test_map_default_and_scenario_sets():
   pl = leaderboard.plan("state_machine", "map,clutter", None, 2, 0,
                         ["env.backend=planar", "clutter:scenario.goal_line=false"])

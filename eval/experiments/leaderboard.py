@@ -110,11 +110,13 @@ def split_sets(sets, scenarios: list[str]) -> tuple[list[str], dict[str, list[st
 
 
 def plan(policies_arg: str | None = None, scenarios_arg: str | None = None, robot: str | None = None,
-         num_episodes: int = 50, seed: int = 0, sets=()) -> Plan:
+         num_episodes: int = 50, seed: int = 0, sets=(), skip_incompatible: bool = False) -> Plan:
   """Resolves every entry before anything compiles. With the default
   controller list, a controller whose check fails for a scenario's robot or
   config (rosbot_ranges without range sensors) is skipped and listed; a
-  named one that fails is a ConfigError."""
+  named one that fails is a ConfigError unless `skip_incompatible` (then it
+  is skipped and listed too, e.g. a PPO policy trained for the TurtleBot3 on
+  barn's Jackal)."""
   import policies
   from eval.pipeline import spec as config_lib
   from mjx_env import scenarios as scenario_lib
@@ -135,7 +137,7 @@ def plan(policies_arg: str | None = None, scenarios_arg: str | None = None, robo
       try:
         entries[(s, p)] = config_lib.resolve(s, p, robot, extra + common + own[s])
       except ConfigError as e:
-        if named:
+        if named and not skip_incompatible:
           raise ConfigError(f"leaderboard {p} on {s}: {e}") from None
         skipped.append({"scenario": s, "policy": p, "reason": str(e)})
   if not entries:
@@ -381,6 +383,9 @@ def add_leaderboard_parser(sub) -> None:
   p.add_argument("--seed", type=int, default=0)
   p.add_argument("--set", dest="sets", action="append", default=[], metavar="[SCENARIO:]KEY=VALUE",
                  help="override a field for every entry, or for one scenario (repeatable)")
+  p.add_argument("--skip-incompatible", action="store_true",
+                 help="skip (and list) a named controller on the scenarios whose checks it fails, "
+                      "instead of refusing the command")
   p.add_argument("--out", default="results/leaderboard")
   p.add_argument("--quiet", action="store_true")
   from eval.pipeline import distributed
@@ -390,7 +395,8 @@ def add_leaderboard_parser(sub) -> None:
 def cmd_leaderboard(a) -> int:
   from eval.pipeline import spec as config_lib
   from eval.pipeline import distributed
-  pl = plan(a.policies, a.scenarios, a.robot, a.num_episodes, a.seed, a.sets)
+  pl = plan(a.policies, a.scenarios, a.robot, a.num_episodes, a.seed, a.sets,
+            getattr(a, "skip_incompatible", False))
   config_lib.check_run_size(a.num_episodes, a.batch_size, flags=True)
   lead = distributed.is_coordinator()   # process 0 writes and prints; the others only compute
   log = None if a.quiet or not lead else (lambda m: print(m, file=sys.stderr))
