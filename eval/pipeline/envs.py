@@ -40,6 +40,13 @@ def runner(env: NavEnv, policy_name: str):
 
 
 @functools.lru_cache(maxsize=16)
+def prelude(env: NavEnv):
+  """rollout.make_prelude for env (worlds and plans), compiled once and
+  shared by every controller run on env."""
+  return rollout.make_prelude(env)
+
+
+@functools.lru_cache(maxsize=16)
 def grid_runner(env: NavEnv, policy_name: str):
   """rollout.make_grid_runner for (env, policy), compiled once."""
   return rollout.make_grid_runner(env, policies.get(policy_name))
@@ -61,33 +68,41 @@ def worlds_of(env: NavEnv, keys: jax.Array, episodes=None):
 @functools.lru_cache(maxsize=16)
 def solver(env: NavEnv, length: float | None = None, width: float | None = None,
            cell: float = SOLVER_CELL):
-  """keys, episodes, scenario_config -> (solvable, shortest path [m]) of the
-  keys' worlds, jitted and vmapped: on the centred length x width arena
+  """(keys, episodes, scenario_config -> (solvable, shortest path [m]) of the
+  keys' worlds; worlds, scenario_config -> the same of given worlds), both
+  jitted and vmapped: on the centred length x width arena
   (mjx_env/planning.py), or the scenario's own planner where it has one."""
   own = env.info.shortest_path
   if own is None:
     nx, ny = planning.grid_shape(length, width, cell)
 
-  def one(key, episode, sc):
-    w = env.generate_world(world_key(key), sc, episode)
+  def one(w, sc):
     if own is not None:
       return own(sc, w, env.robot.radius)
     return planning.shortest_path(w, env.robot.radius, nx, ny, cell)
 
-  return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
+  def of_keys(key, episode, sc):
+    return one(env.generate_world(world_key(key), sc, episode), sc)
+
+  return jax.jit(jax.vmap(of_keys, in_axes=(0, 0, None))), jax.jit(jax.vmap(one, in_axes=(0, None)))
 
 
-def solvability_columns(env: NavEnv, keys: jax.Array, scenario_config, episodes) -> dict | None:
-  """{solvable, shortest_path_m} of the keys' worlds, or None where the
-  scenario has neither a centred arena nor a planner of its own."""
+def solvability_columns(env: NavEnv, keys: jax.Array, scenario_config, episodes,
+                        worlds=None) -> dict | None:
+  """{solvable, shortest_path_m} of the keys' worlds (or of `worlds`, the
+  same worlds already generated: `prelude`'s), or None where the scenario
+  has neither a centred arena nor a planner of its own."""
   if env.info.shortest_path is not None:
-    run = solver(env)
+    of_keys, of_worlds = solver(env)
   else:
     extent = arena_extent(scenario_config)
     if extent is None:
       return None
-    run = solver(env, *extent)
-  ok, shortest = run(keys, jnp.asarray(episodes, jnp.int32), scenario_config)
+    of_keys, of_worlds = solver(env, *extent)
+  if worlds is not None:
+    ok, shortest = of_worlds(worlds, scenario_config)
+  else:
+    ok, shortest = of_keys(keys, jnp.asarray(episodes, jnp.int32), scenario_config)
   return {"solvable": ok, "shortest_path_m": shortest}
 
 

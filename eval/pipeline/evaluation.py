@@ -110,6 +110,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   the episodes (gathered at the end of each batch)."""
   env = envs.env_for(spec)
   run = envs.runner(env, spec.policy)
+  prelude = envs.prelude(env)   # worlds and plans: one program per env, whatever the controller
   episodes = np.asarray(episodes, np.int64)
   n = len(episodes)
   bs = int(min(n, batch_size)) if batch_size else default_batch_size(n)
@@ -129,12 +130,14 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     keys = envs.shard_worlds(rollout.episode_keys(seed, pad))
     eps = envs.shard_worlds(jnp.asarray(pad, jnp.int32))
     tb = time.perf_counter()
+    worlds, plans = prelude(keys, eps, spec.scenario_config)
     rec = jax.block_until_ready(run(spec.params, keys, spec.scenario_config, spec.env_config,
-                                    None, eps))
+                                    worlds, eps, plans))
     rec = distributed.gather(rec).columns()   # every process's rows, on every process
     if t_compile is None:
       t_compile = time.perf_counter() - tb
-    extra = envs.solvability_columns(env, keys, spec.scenario_config, eps) if solvable else None
+    extra = (envs.solvability_columns(env, keys, spec.scenario_config, eps, worlds)
+             if solvable else None)
     if extra is not None:
       rec = dict(rec, **distributed.gather(extra))
     for k, v in rec.items():

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_env import NavEnv, struct
+from mjx_env import NavEnv, struct, world_key
 from mjx_env.outcomes import SUCCESS
 from mjx_env.episode import Episode
 
@@ -84,11 +84,11 @@ def _record(ep: Episode, world) -> EpisodeRecord:
 
 def episode_fn(env: NavEnv, policy):
   """(params, key) -> (state, memory) initial pair, and the one-step function."""
-  def init(params, key, scenario_config=None, config=None, world=None, episode=None):
+  def init(params, key, scenario_config=None, config=None, world=None, episode=None, plan=None):
     if world is None:
       return env.reset(key, scenario_config, config, episode), policy.init(params)
     _, k_noise, k_run = jax.random.split(key, 3)
-    return env.reset_world(world, k_noise, k_run, config), policy.init(params)
+    return env.reset_world(world, k_noise, k_run, config, plan), policy.init(params)
 
   def step(params, state, memory, config=None):
     tw, mem_n = policy.act(params, memory, state.pipeline_state.observation)
@@ -99,23 +99,38 @@ def episode_fn(env: NavEnv, policy):
 
 def make_runner(env: NavEnv, policy, chunk: int = CHUNK):
   """Returns run(params, keys, scenario_config=None, config=None, worlds=None,
-  episodes=None) -> EpisodeRecord of (n,) arrays, jitted.
+  episodes=None, plans=None) -> EpisodeRecord of (n,) arrays, jitted.
 
   params is one parameter pytree (unbatched); keys (n, 2). Worlds come from
   the keys (and, for episode-indexed scenarios, the episode indices (n,)
-  int32) unless a batch of worlds (n leading) is given, e.g. hand-made ones.
-  See `make_grid_runner` for many parameter sets on the same worlds."""
+  int32) unless a batch of worlds (n leading) is given: hand-made ones, or
+  `make_prelude`'s, with their plans (n, K, 2); without plans a given world
+  gets the env's own plan of it. See `make_grid_runner` for many parameter
+  sets on the same worlds."""
   return jax.jit(_batched(env, policy, chunk))
+
+
+def make_prelude(env: NavEnv):
+  """prelude(keys, episodes, scenario_config) -> (worlds, plans), jitted:
+  what `env.reset` builds before the first step (the world of each key and
+  its global plan), as a program of its own. Evaluations run it and hand
+  both to the runner, so every controller on the same worlds shares one
+  compile of world generation and path planning (about half of a planar
+  rollout's compile on CPU) instead of compiling it into each rollout."""
+  def one(key, episode, scenario_config):
+    world = env.generate_world(world_key(key), scenario_config, episode)
+    return world, env.plan(world, scenario_config, episode)
+  return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
 
 
 def _batched(env, policy, chunk, scenario_axis=False):
   init, step = episode_fn(env, policy)
 
-  def run(params, keys, scenario_config=None, config=None, worlds=None, episodes=None):
+  def run(params, keys, scenario_config=None, config=None, worlds=None, episodes=None, plans=None):
     # The limit comes from the traced config, so runs of any time limit share this program.
     max_iters = -(-(env.config if config is None else config).num_control_steps // chunk) + 1
-    state, mem = jax.vmap(init, in_axes=(None, 0, None, None, 0, 0))(
-        params, keys, scenario_config, config, worlds, episodes)
+    state, mem = jax.vmap(init, in_axes=(None, 0, None, None, 0, 0, 0))(
+        params, keys, scenario_config, config, worlds, episodes, plans)
     bstep = jax.vmap(step, in_axes=(None, 0, 0, None))
 
     def chunk_body(carry):
@@ -145,7 +160,7 @@ def make_grid_runner(env: NavEnv, policy, chunk: int = CHUNK):
   with jax.tree.map over cells). Every cell runs on the same keys, so on the
   same worlds wherever the scenario config is shared: common random numbers."""
   run = _batched(env, policy, chunk)
-  return jax.jit(jax.vmap(run, in_axes=(0, None, 0, 0, None, None)))
+  return jax.jit(jax.vmap(run, in_axes=(0, None, 0, 0, None, None, None)))
 
 
 def trajectories(env: NavEnv, policy, params, keys, episodes=None):
