@@ -153,14 +153,18 @@ def _batched(env, policy, chunk, scenario_axis=False):
 
 
 def make_grid_runner(env: NavEnv, policy, chunk: int = CHUNK):
-  """run(params_b, keys, scenario_b, config_b, worlds=None, episodes=None)
-  -> EpisodeRecord of (cells, n) arrays.
+  """run(params_b, keys, scenario_b, config_b, worlds=None, episodes=None,
+  plans=None) -> EpisodeRecord of (cells, n) arrays.
 
   The three pytrees carry a leading cell axis (every leaf batched; build them
   with jax.tree.map over cells). Every cell runs on the same keys, so on the
   same worlds wherever the scenario config is shared: common random numbers."""
-  run = _batched(env, policy, chunk)
-  return jax.jit(jax.vmap(run, in_axes=(0, None, 0, 0, None, None, None)))
+  run = jax.vmap(_batched(env, policy, chunk), in_axes=(0, None, 0, 0, None, None, None))
+
+  def grid(params_b, keys, scenario_b, config_b, worlds=None, episodes=None, plans=None):
+    return run(params_b, keys, scenario_b, config_b, worlds, episodes, plans)
+
+  return jax.jit(grid)
 
 
 def trajectories(env: NavEnv, policy, params, keys, episodes=None):

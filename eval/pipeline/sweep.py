@@ -190,6 +190,15 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
   grid_run = envs.grid_runner(env, sw.base.policy)
   keys = envs.shard_worlds(rollout.episode_keys(seed, pad))
   episodes = envs.shard_worlds(jnp.asarray(pad, jnp.int32))
+  # No scenario axis: every cell has the same worlds, so they and their plans are built once
+  # (envs.prelude, the program evaluations share) and the grid program does not compile them.
+  shared = _same_scenario(sw)
+  worlds = plans = shared_extra = None
+  if shared and todo:
+    worlds, plans = envs.prelude(env)(keys, episodes, sw.base.scenario_config)
+    shared_extra = envs.solvability_columns(env, keys, sw.base.scenario_config, episodes, worlds)
+    if shared_extra is not None:
+      shared_extra = distributed.gather(shared_extra)
   bar = None
   if progress and todo and lead:
     from tqdm import tqdm
@@ -201,14 +210,18 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
     padded = chunk + [chunk[-1]] * (per_call - len(chunk))
     cs = [sw.cells[i] for i in padded]
     recs = grid_run(_stack([c.params for c in cs]), keys, _stack([c.scenario_config for c in cs]),
-                    _stack([c.env_config for c in cs]), None, episodes)
+                    _stack([c.env_config for c in cs]), worlds, episodes, plans)
     recs = distributed.gather(recs).columns()
     for j, i in enumerate(chunk):
       rec = {k: v[j][:num_episodes] for k, v in recs.items()}
       cell = sw.cells[i]
-      extra = envs.solvability_columns(env, keys, cell.scenario_config, episodes)
+      if shared:
+        extra = shared_extra
+      else:
+        extra = envs.solvability_columns(env, keys, cell.scenario_config, episodes)
+        extra = None if extra is None else distributed.gather(extra)
       if extra is not None:
-        rec.update({k: v[:num_episodes] for k, v in distributed.gather(extra).items()})
+        rec.update({k: v[:num_episodes] for k, v in extra.items()})
       if not lead:
         continue
       rec = annotate(rec, np.arange(num_episodes), cell)
@@ -226,6 +239,15 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
   if not lead:
     return None
   return finalize(sw, num_episodes, seed, out, wall, len(todo))
+
+
+def _same_scenario(sw: Sweep) -> bool:
+  """Whether every cell has the base's scenario config (no scenario. axis)."""
+  base = sw.base.scenario_config
+  try:
+    return all(bool(c.scenario_config == base) for c in sw.cells)
+  except Exception:   # a field that does not compare as a bool: treat the cells as different
+    return False
 
 
 def finalize(sw: Sweep, num_episodes: int, seed: int, out: str, wall: float, ran: int) -> dict:

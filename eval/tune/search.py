@@ -509,6 +509,7 @@ def rollout_evaluator(task: Task) -> Callable:
   base = task.base
   env = envs.env_for(base)
   grid_run = envs.grid_runner(env, base.policy)
+  prelude = envs.prelude(env)
   n = task.population + 1
   sc_b = _stack([base.scenario_config] * n)
   env_b = _stack([base.env_config] * n)
@@ -520,8 +521,11 @@ def rollout_evaluator(task: Task) -> Callable:
     keys = rollout.episode_keys(task.seed, eps)
     cands = [task.candidate(x) for x in X]
     run = [p if p is not None else base.params for p, _ in cands]
-    recs = grid_run(_stack(run), keys, sc_b, env_b, None, jnp.asarray(eps, jnp.int32)).columns()
-    extra = envs.solvability_columns(env, keys, base.scenario_config, eps) if solvability else None
+    eps_j = jnp.asarray(eps, jnp.int32)
+    worlds, plans = prelude(keys, eps_j, base.scenario_config)   # one world set for every row
+    recs = grid_run(_stack(run), keys, sc_b, env_b, worlds, eps_j, plans).columns()
+    extra = (envs.solvability_columns(env, keys, base.scenario_config, eps, worlds)
+             if solvability else None)
     if extra is not None:
       extra = {k: np.asarray(v) for k, v in extra.items()}
     values = {m: np.zeros(n) for m in metrics}
