@@ -252,3 +252,20 @@ def test_brax_shim_replicates_like_pmap():
   assert not brax_compat.needed()
   again = jax.device_put_replicated(tree, devs)
   assert jax.tree.structure(again) == jax.tree.structure(rep)
+
+
+def test_shipped_clutter_policy_loads_and_acts(env, observations):
+  """assets/policies/ppo_clutter (docs/learned.md), the learned baseline the
+  leaderboard runs: a finished clutter run for the TurtleBot3 that loads by
+  its documented spelling and acts within the robot's limits."""
+  d = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets", "policies",
+                   "ppo_clutter")
+  spec = json.load(open(os.path.join(d, "policy.json")))
+  assert spec["training"]["scenario"] == "clutter" and spec["training"]["finished"]
+  assert spec["robot"]["name"] == env.robot.name
+  pol = policies.get("ppo:" + d)
+  params = pol.default_params(env.robot)
+  mem = pol.init(params)
+  tw = np.asarray(jax.jit(jax.vmap(lambda o: pol.act(params, mem, o)[0]))(observations))
+  scale = np.array([env.robot.v_max, env.robot.w_max], np.float32)
+  assert np.all(np.isfinite(tw)) and np.all(np.abs(tw) <= scale + 1e-7)
