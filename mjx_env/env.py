@@ -218,8 +218,15 @@ class NavEnv(brax_base.Env):
     """A new episode from its key (and, for episode-indexed scenarios, its
     index): world, sensor noise and all."""
     _, k_noise, k_run = jax.random.split(rng, 3)
+    world, plan = self.world_and_plan(rng, scenario_config, episode)
+    return self.reset_world(world, k_noise, k_run, config, plan)
+
+  def world_and_plan(self, rng: jax.Array, scenario_config=None, episode=None) -> tuple[World, jax.Array]:
+    """The world of an episode key and its global plan: what `reset` builds
+    before the sensors and the state (eval/pipeline/rollout.py's prelude
+    builds them as a program of its own)."""
     world = self.generate_world(world_key(rng), scenario_config, episode)
-    return self.reset_world(world, k_noise, k_run, config, self.plan(world, scenario_config, episode))
+    return world, self.plan(world, scenario_config, episode)
 
   def reset_world(self, world: World, k_noise: jax.Array, k_run: jax.Array,
                   config: EnvConfig | None = None, plan: jax.Array | None = None) -> brax_base.State:

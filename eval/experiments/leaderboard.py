@@ -395,8 +395,7 @@ def add_leaderboard_parser(sub) -> None:
 def cmd_leaderboard(a) -> int:
   from eval.pipeline import spec as config_lib
   from eval.pipeline import distributed
-  pl = plan(a.policies, a.scenarios, a.robot, a.num_episodes, a.seed, a.sets,
-            getattr(a, "skip_incompatible", False))
+  pl = plan(a.policies, a.scenarios, a.robot, a.num_episodes, a.seed, a.sets, a.skip_incompatible)
   config_lib.check_run_size(a.num_episodes, a.batch_size, flags=True)
   lead = distributed.is_coordinator()   # process 0 writes and prints; the others only compute
   log = None if a.quiet or not lead else (lambda m: print(m, file=sys.stderr))

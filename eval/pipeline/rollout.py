@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_env import NavEnv, struct, world_key
+from mjx_env import NavEnv, struct
 from mjx_env.outcomes import SUCCESS
 from mjx_env.episode import Episode
 
@@ -112,14 +112,13 @@ def make_runner(env: NavEnv, policy, chunk: int = CHUNK):
 
 def make_prelude(env: NavEnv):
   """prelude(keys, episodes, scenario_config) -> (worlds, plans), jitted:
-  what `env.reset` builds before the first step (the world of each key and
-  its global plan), as a program of its own. Evaluations run it and hand
+  what `env.reset` builds before the first step (`NavEnv.world_and_plan`:
+  the world of each key and its global plan), as a program of its own. Evaluations run it and hand
   both to the runner, so every controller on the same worlds shares one
   compile of world generation and path planning (about half of a planar
   rollout's compile on CPU) instead of compiling it into each rollout."""
   def one(key, episode, scenario_config):
-    world = env.generate_world(world_key(key), scenario_config, episode)
-    return world, env.plan(world, scenario_config, episode)
+    return env.world_and_plan(key, scenario_config, episode)
   return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
 
 

@@ -243,11 +243,7 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
 
 def _same_scenario(sw: Sweep) -> bool:
   """Whether every cell has the base's scenario config (no scenario. axis)."""
-  base = sw.base.scenario_config
-  try:
-    return all(bool(c.scenario_config == base) for c in sw.cells)
-  except Exception:   # a field that does not compare as a bool: treat the cells as different
-    return False
+  return all(c.scenario_config == sw.base.scenario_config for c in sw.cells)
 
 
 def finalize(sw: Sweep, num_episodes: int, seed: int, out: str, wall: float, ran: int) -> dict:
