@@ -37,6 +37,17 @@ within the swept angle, else the nearer end point), so the check is exact in
 continuous time (sim_granularity -> 0) and costs (arcs x rays), no time steps.
 An arc is admissible iff d > r_in.
 
+With footprint = "rectangle" the footprint is instead BARN's polygon: the
+rectangle of half extents (half_length, half_width) about the centre, grown
+by footprint_padding on every side as costmap_2d's padFootprint grows it
+(sharp corners), tested at arc_samples poses evenly spaced in time along each
+arc, the start and end included (base_local_planner's sampled trajectory;
+the default 51 poses are its 0.02 m sim_granularity at 0.5 m/s for 2 s). A
+point p' in the pose's frame lies inside it iff max(|p'_x| - H_x, |p'_y| -
+H_y) <= 0 (H = half extents + padding); the arc is admissible iff no valid
+point lies inside it at any sample. This costs (arcs x rays x arc_samples)
+per step against the disc's (arcs x rays).
+
 Cost (meter_scoring: true; distances in metres):
   pdist_scale * path_dist + gdist_scale * goal_dist + occdist_scale * resolution * occ
   path_dist  distance from the arc's end to the global path polyline
@@ -48,7 +59,13 @@ Cost (meter_scoring: true; distances in metres):
              never enters the window
   occ        costmap_2d's inflation cost at the arc's closest approach,
              252 exp(-cost_scaling_factor (d - r_in)) for d <= inflation_radius,
-             else 0 (the maximum over the arc, the cost falling with distance)
+             else 0 (the maximum over the arc, the cost falling with distance).
+             With the rectangle: the maximum over the arc of the cost along the
+             padded outline (CostmapModel::footprintCost), 252
+             exp(-cost_scaling_factor max(D - r_ins, 0)) for D <=
+             inflation_radius, else 0, where D is the least distance from a
+             point to the padded rectangle and r_ins = min(H_x, H_y) the padded
+             footprint's inscribed radius (the inflation layer's)
 The distances are Euclidean, where base_local_planner uses wavefront (grid,
 obstacle-aware) distances. The global path is obs.path, (K, 2) in the
 odometry frame, with obs.goal appended (so a plan that stops short of the goal
@@ -115,6 +132,10 @@ class Params:
   escape_reset_dist: float = P(0.1, lo=0.0, hi=10.0, doc="travel that ends escaping [m] (BARN)")
   escape_reset_theta: float = P(0.1, lo=0.0, hi=math.pi, doc="rotation that ends escaping [rad] (BARN)")
   robot_radius: float = P(0.105, lo=0.0, hi=2.0, doc="footprint disc radius [m] (the robot's)")
+  half_length: float = P(0.105, lo=0.0, hi=2.0,
+                         doc="footprint rectangle half length [m] (the robot's footprint_half, else its radius)")
+  half_width: float = P(0.105, lo=0.0, hi=2.0,
+                        doc="footprint rectangle half width [m] (the robot's footprint_half, else its radius)")
   footprint_padding: float = P(0.1, lo=0.0, hi=2.0, doc="added to the footprint [m] (BARN costmap)")
   inflation_radius: float = P(0.30, lo=0.0, hi=10.0, doc="obstacle cost reach from the centre [m] (BARN costmap)")
   cost_scaling_factor: float = P(10.0, lo=0.0, hi=1000.0, doc="inflation decay [1/m] (costmap_2d default)")
@@ -124,6 +145,9 @@ class Params:
   lidar_y: float = P(0.0, lo=-2.0, hi=2.0, doc="lidar mount y in the robot frame [m] (the robot's)")
   vx_samples: int = S(6, lo=1, hi=64, doc="forward speeds sampled (BARN)")
   vtheta_samples: int = S(20, lo=1, hi=128, doc="turn rates sampled (BARN)")
+  footprint: str = S("disc", choices=("disc", "rectangle"),
+                     doc="planning footprint: the disc robot_radius or the rectangle half_length x half_width")
+  arc_samples: int = S(51, lo=2, hi=1001, doc="poses per arc the rectangle is tested at (rectangle only)")
 
   def check(self, prefix="policy."):
     def le(a, b):
@@ -151,11 +175,13 @@ class Memory:
 
 def default_params(robot) -> Params:
   w = min(1.57, robot.w_max)
+  half = robot.footprint_half or (robot.radius, robot.radius)
   return Params(
       max_vel_x=min(0.5, robot.v_max), min_vel_x=min(0.1, robot.v_max),
       max_vel_theta=w, min_vel_theta=-w, min_in_place_vel_theta=min(0.314, w),
       acc_lim_x=min(10.0, robot.a_max), acc_lim_theta=min(20.0, robot.alpha_max),
       escape_vel=max(-0.5, -robot.v_max), robot_radius=robot.radius,
+      half_length=half[0], half_width=half[1],
       lidar_x=float(robot.lidar.mount[0]), lidar_y=float(robot.lidar.mount[1]))
 
 
@@ -256,12 +282,49 @@ def arc_clearance(vw, T, pts, valid):
   return jnp.sqrt(jnp.min(d2, axis=-1, initial=jnp.inf))
 
 
+def rect_clearance(vw, T, pts, valid, half, n):
+  """The rectangle of half extents `half` (2,) about the centre, moved
+  along each arc vw (N, 2) held for T and tested at n poses evenly spaced
+  in time, start and end included. Returns (gap (N,), dist (N,)): gap the
+  least over poses and valid points of max(|p'_x| - half_x, |p'_y| - half_y)
+  (<= 0: a point inside), dist the least Euclidean distance from a point to
+  the rectangle (0 inside); +inf with no valid point. A scan over the
+  poses keeps running minima, so the work is (N, R) per pose."""
+  hx, hy = half[0], half[1]
+  px, py = pts[None, :, 0], pts[None, :, 1]            # (1, R)
+
+  def one(carry, t):
+    g_min, d_min = carry
+    pose = arc_end(vw, t)                              # (N, 3) at time t
+    c, s = jnp.cos(pose[:, 2:3]), jnp.sin(pose[:, 2:3])
+    dx, dy = px - pose[:, 0:1], py - pose[:, 1:2]
+    ax = jnp.abs(c * dx + s * dy) - hx
+    ay = jnp.abs(-s * dx + c * dy) - hy
+    g = jnp.where(valid[None, :], jnp.maximum(ax, ay), jnp.inf)
+    d2 = jnp.where(valid[None, :], jnp.maximum(ax, 0.0) ** 2 + jnp.maximum(ay, 0.0) ** 2, jnp.inf)
+    return (jnp.minimum(g_min, jnp.min(g, -1)), jnp.minimum(d_min, jnp.min(d2, -1))), None
+
+  inf = jnp.full((vw.shape[0],), jnp.inf, jnp.float32)
+  ts = jnp.linspace(0.0, 1.0, n, dtype=jnp.float32) * T
+  (g, d2), _ = jax.lax.scan(one, (inf, inf), ts)
+  return g, jnp.sqrt(d2)
+
+
 def obstacle_cost(params: Params, d):
   """costmap_2d inflation cost at centre distance d (0 .. 252)."""
   p = params
   r_in = p.robot_radius + p.footprint_padding
   c = LETHAL_COST * jnp.exp(-p.cost_scaling_factor * jnp.maximum(d - r_in, 0.0))
   return jnp.where(d <= p.inflation_radius, c, 0.0)
+
+
+def outline_cost(params: Params, dist):
+  """costmap_2d inflation cost on the padded rectangle's outline, its least
+  distance to an obstacle point being `dist` (0 .. 252)."""
+  p = params
+  r_ins = jnp.minimum(p.half_length, p.half_width) + p.footprint_padding
+  c = LETHAL_COST * jnp.exp(-p.cost_scaling_factor * jnp.maximum(dist - r_ins, 0.0))
+  return jnp.where(dist <= p.inflation_radius, c, 0.0)
 
 
 def global_path(obs) -> jax.Array:
@@ -318,21 +381,34 @@ def to_odom(pose, local):
   return jnp.stack([x, y, pose[2] + local[:, 2]], -1)
 
 
+def footprint_gap(params: Params, vw, pts, valid):
+  """(gap (N,), occ (N,)): how far each arc's footprint stays clear of the
+  points beyond the padded footprint (admissible iff gap > 0) and its
+  obstacle cost."""
+  p = params
+  if p.footprint == "rectangle":
+    half = jnp.stack([p.half_length, p.half_width]) + p.footprint_padding
+    gap, dist = rect_clearance(vw, p.sim_time, pts, valid, half, p.arc_samples)
+    return gap, outline_cost(p, dist)
+  d = arc_clearance(vw, p.sim_time, pts, valid)
+  return d - (p.robot_radius + p.footprint_padding), obstacle_cost(p, d)
+
+
 def score(params: Params, obs, vw):
-  """(cost (N,), clearance d (N,), end poses in odom (N, 3), local goal (2,))."""
+  """(cost (N,), gap (N,): admissible iff > 0 (footprint_gap), end poses in
+  odom (N, 3), local goal (2,))."""
   p = params
   pose = jnp.asarray(obs.odom, jnp.float32)
   goal = jnp.asarray(obs.goal, jnp.float32)
   pts, valid = scan_points(p, obs.scan)
-  d = arc_clearance(vw, p.sim_time, pts, valid)
+  gap, occ = footprint_gap(p, vw, pts, valid)
   end = to_odom(pose, arc_end(vw, p.sim_time))
   path = global_path(obs)
   lg = local_goal(path, pose[:2], 0.5 * p.local_window, goal)
   pd = path_distance(path, end[:, :2])
   gd = jnp.linalg.norm(end[:, :2] - lg, axis=-1)
-  cost = (p.pdist_scale * pd + p.gdist_scale * gd
-          + p.occdist_scale * p.resolution * obstacle_cost(p, d))
-  return cost, d, end, lg
+  cost = p.pdist_scale * pd + p.gdist_scale * gd + p.occdist_scale * p.resolution * occ
+  return cost, gap, end, lg
 
 
 # ---- the controller -----------------------------------------------------------
@@ -342,8 +418,8 @@ def act(params: Params, memory: Memory, obs):
   pose = jnp.asarray(obs.odom, jnp.float32)
   fwd, rot, s, dw = samples(p, pose, jnp.asarray(obs.goal, jnp.float32), obs.twist)
   nf = fwd.shape[0]
-  cost, d, end, lg = score(p, obs, jnp.concatenate([fwd, rot]))
-  ok = d > p.robot_radius + p.footprint_padding
+  cost, gap, end, lg = score(p, obs, jnp.concatenate([fwd, rot]))
+  ok = gap > 0
   # 1. forward arcs
   f_ok = ok[:nf] & ~m.escaping
   f_cost = jnp.where(f_ok, cost[:nf], jnp.inf)

@@ -152,6 +152,73 @@ def test_arc_clearance_matches_dense_sampling(no_jit):
   assert np.isinf(np.asarray(dwa.arc_clearance(jnp.asarray(vw), T, jnp.asarray(pts), jnp.zeros(200, bool)))).all()
 
 
+@JIT
+def test_rect_clearance_matches_brute_force(no_jit):
+  """The rectangle's gap and distance at n poses along each arc equal a
+  direct numpy evaluation; with many poses the sampled check converges."""
+  rng = np.random.default_rng(1)
+  pts = rng.uniform(-1.2, 1.2, (150, 2)).astype(np.float32)
+  valid = rng.uniform(size=150) > 0.1
+  vw = np.array([[0.5, 0.0], [0.5, 1.0], [0.3, -1.57], [0.0, 1.57], [0.0, -0.7], [-0.4, 0.0],
+                 [0.2, 3.0]], np.float32)
+  T, half, n = 2.0, np.array([0.31, 0.265], np.float32), 21
+  with jax.disable_jit(no_jit):
+    gap, dist = (np.asarray(a) for a in dwa.rect_clearance(jnp.asarray(vw), T, jnp.asarray(pts),
+                                                           jnp.asarray(valid), jnp.asarray(half), n))
+  t = np.linspace(0.0, T, n)
+  for k, (v, w) in enumerate(vw):
+    th = w * t
+    if abs(w) > 1e-9:
+      x, y = v / w * np.sin(th), v / w * (1 - np.cos(th))
+    else:
+      x, y = v * t, 0 * t
+    dx, dy = pts[None, valid, 0] - x[:, None], pts[None, valid, 1] - y[:, None]
+    lx = np.abs(np.cos(th)[:, None] * dx + np.sin(th)[:, None] * dy) - half[0]
+    ly = np.abs(-np.sin(th)[:, None] * dx + np.cos(th)[:, None] * dy) - half[1]
+    np.testing.assert_allclose(gap[k], np.min(np.maximum(lx, ly)), atol=1e-5, err_msg=f"arc {k}")
+    ref = np.min(np.hypot(np.maximum(lx, 0), np.maximum(ly, 0)))
+    np.testing.assert_allclose(dist[k], ref, atol=1e-5, err_msg=f"arc {k}")
+  none = dwa.rect_clearance(jnp.asarray(vw), T, jnp.asarray(pts), jnp.zeros(150, bool), jnp.asarray(half), n)
+  assert all(np.isinf(np.asarray(a)).all() for a in none)
+
+
+@JIT
+def test_rectangle_footprint_branch(no_jit):
+  """footprint="rectangle": BARN's padded 0.42 x 0.33 m polygon, not a disc.
+  A point by the padded corner is inside the rectangle but outside the
+  inscribed disc; a point beside the padded side is clear of the rectangle
+  driving straight on but inside the circumscribed disc."""
+  jackal = robots.get("jackal")
+  p = dwa.default_params(jackal)
+  assert (p.half_length, p.half_width) == pytest.approx((0.21, 0.165))
+  rect = p.replace(footprint="rectangle")
+  hx, hy = p.half_length + p.footprint_padding, p.half_width + p.footprint_padding
+  mount = (p.lidar_x, p.lidar_y)
+  corner = make_obs(scan=scan_points([(hx - 0.02, hy - 0.02)], mount=mount), goal=(3.0, 0.0))
+  _, mem = run(jax.jit(dwa.act), no_jit, rect, corner)
+  assert int(mem.mode) == dwa.ESCAPE                         # every footprint pose contains it
+  inscribed = p.replace(robot_radius=min(p.half_length, p.half_width))
+  _, mem = run(jax.jit(dwa.act), no_jit, inscribed, corner)
+  assert int(mem.mode) != dwa.ESCAPE
+  beside = make_obs(scan=scan_points([(x, -(hy + 0.03)) for x in np.linspace(-0.3, 1.5, 40)], mount=mount),
+                    goal=(3.0, 0.0))
+  tw, mem = run(jax.jit(dwa.act), no_jit, rect, beside)
+  assert int(mem.mode) == dwa.FORWARD and tw[0] > 0
+  fwd, _, _, _ = dwa.samples(rect, beside.odom, beside.goal, beside.twist)
+  gap, _, _, _ = dwa.score(rect, beside, fwd)
+  straight = np.asarray(fwd)[:, 1] == 0.0
+  assert np.all(np.asarray(gap)[straight] > 0)                # the wall alongside is clear
+  circum = p.replace(robot_radius=math.hypot(p.half_length, p.half_width))
+  _, mem = run(jax.jit(dwa.act), no_jit, circum, beside)
+  assert int(mem.mode) == dwa.ESCAPE                         # the circumscribed disc touches it
+  # outline cost: 252 within the padded inscribed radius of the outline, decaying to inflation_radius
+  r_ins = hy
+  np.testing.assert_allclose(
+      np.asarray(dwa.outline_cost(p, jnp.array([0.0, r_ins, r_ins + 0.02, p.inflation_radius + 0.01]))),
+      [dwa.LETHAL_COST, dwa.LETHAL_COST, dwa.LETHAL_COST * math.exp(-p.cost_scaling_factor * 0.02), 0.0],
+      rtol=1e-5)
+
+
 def test_scan_points_use_angles_mount_and_range(params):
   # a 180-degree scanner starting at -90 degrees, mounted 0.1 m behind the centre
   p = params.replace(lidar_x=-0.1, lidar_y=0.05, obstacle_range=2.5)
@@ -184,15 +251,14 @@ def test_colliding_straight_arc_rejected(params, act, no_jit):
   pillar = [(0.45, y) for y in np.linspace(-0.1, 0.1, 5)]
   obs = make_obs(scan=scan_points(pillar, mount=(p.lidar_x, p.lidar_y)), goal=(3.0, 0.0))
   fwd, _, _, _ = dwa.samples(p, obs.odom, obs.goal, obs.twist)
-  _, d, _, _ = dwa.score(p, obs, fwd)
-  fwd, d = np.asarray(fwd), np.asarray(d)
-  r_in = p.robot_radius + p.footprint_padding
+  _, gap, _, _ = dwa.score(p, obs, fwd)
+  fwd, gap = np.asarray(fwd), np.asarray(gap)
   straight = fwd[:, 1] == 0.0
-  assert np.all(d[straight & (fwd[:, 0] > 0.11)] <= r_in)   # the faster straight arcs hit it
+  assert np.all(gap[straight & (fwd[:, 0] > 0.11)] <= 0)    # the faster straight arcs hit it
   tw, mem = run(act, no_jit, p, obs)
   assert int(mem.mode) == dwa.FORWARD and tw[0] > 0 and abs(tw[1]) > 0.3   # it steers around
   i = int(np.argmin(np.abs(fwd - tw).sum(-1)))
-  assert d[i] > r_in                                        # on an admissible arc
+  assert gap[i] > 0                                         # on an admissible arc
   # with the TurtleBot3's own 3.2 rad/s^2 no arc clears it in time: it turns in place
   tw, mem = run(act, no_jit, params, obs)
   assert int(mem.mode) == dwa.ROTATE and tw[0] == 0.0
@@ -314,6 +380,8 @@ def test_vmap_over_params(params):
     (dict(vtheta_samples=0), "vtheta_samples"),
     (dict(escape_vel=0.2), "escape_vel"),
     (dict(acc_lim_x=-1.0), "acc_lim_x"),
+    (dict(footprint="square"), "footprint"),
+    (dict(arc_samples=1), "arc_samples"),
 ])
 def test_bad_params_one_line(params, burger, change, field):
   with pytest.raises(struct.ConfigError) as e:

@@ -86,6 +86,38 @@ def test_resume_skips_done_entries_and_refuses_changes(board_dir):
       leaderboard.cmd_leaderboard(_args(board_dir, **kw))
 
 
+def test_resume_a_manifest_that_predates_a_field(board_dir):
+  """A manifest written before a config field existed resumes where the
+  command leaves that field at its default, and only there."""
+  path = os.path.join(board_dir, leaderboard.MANIFEST)
+  keep = open(path).read()
+
+  def edit(fn):
+    man = json.loads(keep)
+    for e in man["entries"].values():
+      fn(e["config"])
+    with open(path, "w") as f:
+      json.dump(man, f)
+
+  try:
+    edit(lambda c: (c["env"].pop("lidar_chunk"), c["scenario"].pop("min_gap", None)))   # defaults here
+    pl = leaderboard.plan(POLICIES, SCENARIOS, None, N, 0, SETS)
+    leaderboard.check_resume(str(board_dir), leaderboard.manifest(pl),
+                             {leaderboard.entry_name(s, p): results.jsonable(
+                                 leaderboard.config_lib.default_dict(sp))
+                              for (s, p), sp in pl.entries.items()})
+    assert "lidar_chunk" in json.load(open(path))["entries"]["open__reactive"]["config"]["env"]
+    edit(lambda c: c["env"].pop("time_limit"))           # this command sets 3 s: not the default
+    with pytest.raises(ConfigError, match="config of"):
+      leaderboard.cmd_leaderboard(_args(board_dir))
+    edit(lambda c: c["env"].update(retired_field=1))     # a field this version does not have
+    with pytest.raises(ConfigError, match="config of"):
+      leaderboard.cmd_leaderboard(_args(board_dir))
+  finally:
+    with open(path, "w") as f:
+      f.write(keep)
+
+
 @pytest.mark.parametrize("kw,msg", [
     ({"policies": "state_machine,nope"}, "unknown policy"),
     ({"scenarios": "open,nowhere"}, "unknown scenario"),

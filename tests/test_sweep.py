@@ -1,5 +1,6 @@
 """Sweeps: grid parsing, equality with separate evaluations, kill -9 and resume,
 refusal to resume a different sweep, and the compare command."""
+import json
 import os
 import random
 import signal
@@ -120,6 +121,25 @@ def test_refuses_to_resume_a_different_sweep(small_sweep):
   other = sweep.build("clutter", "state_machine", None, SHORT, ["r_safe=0.3,0.5", "beta=0,0.4"])
   with pytest.raises(ConfigError, match="grid"):
     sweep.run(other, N, 5, out, progress=False)
+  # a manifest written before a field existed: its default matches, a changed value does not
+  path = os.path.join(out, sweep.MANIFEST)
+  keep = open(path).read()
+  try:
+    man = json.loads(keep)
+    man["base_config"]["env"].pop("lidar_chunk")
+    man["base_config"]["env"].pop("time_limit")             # SHORT sets it: not the default
+    with open(path, "w") as f:
+      json.dump(man, f)
+    with pytest.raises(ConfigError, match="base_config"):
+      sweep.run(sw, N, 5, out, progress=False)
+    man["base_config"]["env"]["time_limit"] = json.loads(keep)["base_config"]["env"]["time_limit"]
+    with open(path, "w") as f:
+      json.dump(man, f)
+    sweep._check_resume(out, sweep.manifest(sw, N, 5),
+                        results.jsonable(config_lib.default_dict(sw.base)))
+  finally:
+    with open(path, "w") as f:
+      f.write(keep)
 
 
 def test_kill_and_resume(tmp_path):

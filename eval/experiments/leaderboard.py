@@ -24,7 +24,8 @@ robot, package versions and every entry's resolved config; each finished
 entry is DIR/entries/<scenario>__<policy>/{episodes.parquet, summary.json}
 (written atomically, summary last: it marks the entry done). The same
 command again skips done entries; with a different seed, episode count,
-robot, versions or an entry's config it refuses. New controllers or
+robot, versions or an entry's config it refuses (a config field added to
+batchnav since counts as unchanged at its default). New controllers or
 scenarios may be added to an existing directory. At the end
 DIR/leaderboard.json and DIR/leaderboard.md are written from the entry files.
 """
@@ -39,6 +40,7 @@ import time
 import numpy as np
 
 from eval.output import results
+from eval.pipeline import spec as config_lib
 from eval.stats import statistics
 from eval.stats.summary import Summary
 from mjx_env.outcomes import NUMERICAL_FAILURE, SUCCESS
@@ -168,10 +170,12 @@ def manifest(pl: Plan) -> dict:
                       for (s, p), sp in pl.entries.items()}}
 
 
-def check_resume(out: str, man: dict) -> None:
+def check_resume(out: str, man: dict, defaults: dict | None = None) -> None:
   """Writes the manifest, or checks this command against the one there:
   seed, episode count, robot and versions must agree, and so must the config
-  of every entry both name; entries new to the directory are added."""
+  of every entry both name (spec.same_config: a field the manifest predates
+  matches its default, `defaults[name]`); entries new to the directory are
+  added."""
   path = os.path.join(out, MANIFEST)
   new = results.jsonable(man)
   if os.path.exists(path):
@@ -181,7 +185,8 @@ def check_resume(out: str, man: dict) -> None:
         raise ConfigError(f"leaderboard {out}: cannot resume, its {k} differs from this command's "
                           f"(use a new --out, or delete {path} to start over)")
     for name, e in new["entries"].items():
-      if name in old["entries"] and old["entries"][name] != e:
+      if name in old["entries"] and not config_lib.same_config(
+          old["entries"][name], e, {"config": (defaults or {}).get(name)}):
         raise ConfigError(f"leaderboard {out}: cannot resume, the config of {name} differs from "
                           f"this command's (use a new --out, or delete {path} to start over)")
     new = dict(new, entries={**old["entries"], **new["entries"]})
@@ -201,7 +206,8 @@ def run(pl: Plan, out: str, batch_size: int | None = None, log=None) -> dict | N
 
   def done_entries():
     results.prepare_out_dir(out)
-    check_resume(out, manifest(pl))
+    check_resume(out, manifest(pl), {entry_name(s, p): results.jsonable(config_lib.default_dict(sp))
+                                     for (s, p), sp in pl.entries.items()})
     return [entry_done(out, *k) for k in keys]
 
   done = distributed.coordinator_first(done_entries, len(keys))

@@ -155,6 +155,26 @@ def resolve(scenario: str = "clutter", policy: str = "state_machine", robot: str
                  env_config=objs["env"], params=objs["policy"])
 
 
+def default_dict(spec: RunSpec) -> dict:
+  """The config (to_dict) this spec's scenario, controller and robot have
+  with no --set: what a field absent from an older results file stood for."""
+  return resolve(spec.scenario, spec.policy, spec.robot).to_dict()
+
+
+def same_config(old, new, defaults) -> bool:
+  """An earlier run's recorded config (old) against this command's (new), as
+  JSON trees: equal, except that a field the old one lacks (one added to
+  batchnav since) matches where this command leaves it at its default
+  (`defaults`, default_dict's tree). A field the new one lacks does not."""
+  if isinstance(old, dict) and isinstance(new, dict):
+    if set(old) - set(new):
+      return False
+    d = defaults if isinstance(defaults, dict) else {}
+    return all(same_config(old[k], new[k], d.get(k)) if k in old else (k in d and new[k] == d[k])
+               for k in new)
+  return old == new
+
+
 def check(scenario_config, env_config, pol, params) -> None:
   scenario_config.check("scenario.")
   env_config.check("env.")

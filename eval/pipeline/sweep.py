@@ -13,7 +13,9 @@ cells x all episodes (the last call padded by repeating a cell), sized to a
 world budget; each finished cell is written atomically to
 DIR/cells/cell_NNNN/{episodes.parquet, summary.json} (summary last: it marks
 the cell done). A sweep started again with the same command skips done cells;
-with a different config, seed, episode count or package versions it refuses.
+with a different config, seed, episode count or package versions it refuses
+(a config field added to batchnav after the directory was written counts as
+unchanged where the command leaves it at its default).
 At the end DIR/sweep.parquet (one row per cell x episode) and DIR/sweep.json
 (grid, per-cell aggregates) are written from the cell files.
 """
@@ -127,7 +129,10 @@ def manifest(sw: Sweep, num_episodes: int, seed: int) -> dict:
           "policy_source": loading.provenance(sw.base.policy)}
 
 
-def _check_resume(out: str, man: dict) -> None:
+def _check_resume(out: str, man: dict, defaults: dict | None = None) -> None:
+  """Writes the manifest, or checks this command against the one there; a
+  base_config field the manifest predates matches its default (`defaults`,
+  spec.same_config)."""
   path = os.path.join(out, MANIFEST)
   if not os.path.exists(path):
     results.write_json(path, man)
@@ -136,7 +141,9 @@ def _check_resume(out: str, man: dict) -> None:
   new = results.jsonable(man)
   for k in ("scenario", "policy", "robot", "num_episodes", "seed", "base_config", "grid", "versions",
             "policy_source"):
-    if old.get(k) != new.get(k):
+    same = (config_lib.same_config(old.get(k), new.get(k), defaults) if k == "base_config"
+            else old.get(k) == new.get(k))
+    if not same:
       raise ConfigError(f"sweep {out}: cannot resume, its {k} differs from this command's "
                         f"(use a new --out, or delete {path} to start over)")
 
@@ -168,7 +175,7 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
 
   def done_cells():
     results.prepare_out_dir(out)
-    _check_resume(out, man)
+    _check_resume(out, man, results.jsonable(config_lib.default_dict(sw.base)))
     return [cell_done(out, i) for i in range(len(sw.cells))]
 
   done = distributed.coordinator_first(done_cells, len(sw.cells))
