@@ -165,7 +165,10 @@ def same_config(old, new, defaults) -> bool:
   """An earlier run's recorded config (old) against this command's (new), as
   JSON trees: equal, except that a field the old one lacks (one added to
   batchnav since) matches where this command leaves it at its default
-  (`defaults`, default_dict's tree). A field the new one lacks does not."""
+  (`defaults`, default_dict's tree). A field the new one lacks does not.
+  This relies on the rule that a new field's default reproduces what runs
+  did before it existed; a field whose default later changes is misread in
+  manifests that predate it."""
   if isinstance(old, dict) and isinstance(new, dict):
     if set(old) - set(new):
       return False
