@@ -182,8 +182,7 @@ def test_rect_clearance_matches_brute_force(no_jit):
   assert all(np.isinf(np.asarray(a)).all() for a in none)
 
 
-@JIT
-def test_rectangle_footprint_branch(no_jit):
+def test_rectangle_footprint_branch(act):
   """footprint="rectangle": BARN's padded 0.42 x 0.33 m polygon, not a disc.
   A point by the padded corner is inside the rectangle but outside the
   inscribed disc; a point beside the padded side is clear of the rectangle
@@ -195,21 +194,21 @@ def test_rectangle_footprint_branch(no_jit):
   hx, hy = p.half_length + p.footprint_padding, p.half_width + p.footprint_padding
   mount = (p.lidar_x, p.lidar_y)
   corner = make_obs(scan=scan_points([(hx - 0.02, hy - 0.02)], mount=mount), goal=(3.0, 0.0))
-  _, mem = run(jax.jit(dwa.act), no_jit, rect, corner)
+  _, mem = run(act, False, rect, corner)
   assert int(mem.mode) == dwa.ESCAPE                         # every footprint pose contains it
   inscribed = p.replace(robot_radius=min(p.half_length, p.half_width))
-  _, mem = run(jax.jit(dwa.act), no_jit, inscribed, corner)
+  _, mem = run(act, False, inscribed, corner)
   assert int(mem.mode) != dwa.ESCAPE
   beside = make_obs(scan=scan_points([(x, -(hy + 0.03)) for x in np.linspace(-0.3, 1.5, 40)], mount=mount),
                     goal=(3.0, 0.0))
-  tw, mem = run(jax.jit(dwa.act), no_jit, rect, beside)
+  tw, mem = run(act, False, rect, beside)
   assert int(mem.mode) == dwa.FORWARD and tw[0] > 0
   fwd, _, _, _ = dwa.samples(rect, beside.odom, beside.goal, beside.twist)
-  gap, _, _, _ = dwa.score(rect, beside, fwd)
+  gap, _, _, _ = jax.jit(dwa.score)(rect, beside, fwd)
   straight = np.asarray(fwd)[:, 1] == 0.0
   assert np.all(np.asarray(gap)[straight] > 0)                # the wall alongside is clear
   circum = p.replace(robot_radius=math.hypot(p.half_length, p.half_width))
-  _, mem = run(jax.jit(dwa.act), no_jit, circum, beside)
+  _, mem = run(act, False, circum, beside)
   assert int(mem.mode) == dwa.ESCAPE                         # the circumscribed disc touches it
   # outline cost: 252 within the padded inscribed radius of the outline, decaying to inflation_radius
   r_ins = hy
