@@ -6,7 +6,8 @@ episodes on the planar backend with 5 s episodes and no plots. Commands whose
 verbs have tests of their own (bench, train, leaderboard, arm, tune), an eval
 of a PPO policy the page trains first, and `python ...` lines (the doc
 tables' experiment scripts, the host-controller timing script) are parsed
-with their real argument parsers, not run: an unknown flag or a bad choice
+with their real argument parsers, not run, and so is a command that reads
+the output directory of one of those: an unknown flag or a bad choice
 still fails here. No page may hide a command outside a ```sh fence.
 """
 import glob
@@ -60,14 +61,18 @@ def test_page_commands_run_as_written(page, tmp_path, monkeypatch, capsys):
   shutil.copytree(os.path.join(ROOT, "docs"), tmp_path / "docs")
   os.symlink(os.path.join(ROOT, "assets"), tmp_path / "assets")
   monkeypatch.chdir(tmp_path)
+  not_run = set()     # --out of the commands only parsed: what reads them is only parsed too
   for argv in cmds:
     if argv[0] == "python":
       ap, args = _python_parser(argv)
       ap.parse_args(args)
       continue
     argv = argv[1:]
-    if argv[0] in PARSE_ONLY or (argv[0] == "eval" and "ppo:" in " ".join(argv)):
+    if (argv[0] in PARSE_ONLY or (argv[0] == "eval" and "ppo:" in " ".join(argv))
+        or not_run & set(argv[1:])):
       cli._parser().parse_args(argv)
+      if "--out" in argv:
+        not_run.add(argv[argv.index("--out") + 1])
       continue
     rc = cli.main(small(argv))
     assert rc == 0, (page, argv, capsys.readouterr().err)
