@@ -310,21 +310,23 @@ def rect_clearance(vw, T, pts, valid, half, n):
   return g, jnp.sqrt(d2)
 
 
+def _inflation(params: Params, d, r):
+  """costmap_2d's inflation layer: 252 exp(-cost_scaling_factor max(d - r,
+  0)) within inflation_radius of the obstacle, else 0."""
+  c = LETHAL_COST * jnp.exp(-params.cost_scaling_factor * jnp.maximum(d - r, 0.0))
+  return jnp.where(d <= params.inflation_radius, c, 0.0)
+
+
 def obstacle_cost(params: Params, d):
   """costmap_2d inflation cost at centre distance d (0 .. 252)."""
-  p = params
-  r_in = p.robot_radius + p.footprint_padding
-  c = LETHAL_COST * jnp.exp(-p.cost_scaling_factor * jnp.maximum(d - r_in, 0.0))
-  return jnp.where(d <= p.inflation_radius, c, 0.0)
+  return _inflation(params, d, params.robot_radius + params.footprint_padding)
 
 
 def outline_cost(params: Params, dist):
   """costmap_2d inflation cost on the padded rectangle's outline, its least
   distance to an obstacle point being `dist` (0 .. 252)."""
   p = params
-  r_ins = jnp.minimum(p.half_length, p.half_width) + p.footprint_padding
-  c = LETHAL_COST * jnp.exp(-p.cost_scaling_factor * jnp.maximum(dist - r_ins, 0.0))
-  return jnp.where(dist <= p.inflation_radius, c, 0.0)
+  return _inflation(p, dist, jnp.minimum(p.half_length, p.half_width) + p.footprint_padding)
 
 
 def global_path(obs) -> jax.Array:

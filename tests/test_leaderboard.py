@@ -102,10 +102,7 @@ def test_resume_a_manifest_that_predates_a_field(board_dir):
   try:
     edit(lambda c: (c["env"].pop("lidar_chunk"), c["scenario"].pop("min_gap", None)))   # defaults here
     pl = leaderboard.plan(POLICIES, SCENARIOS, None, N, 0, SETS)
-    leaderboard.check_resume(str(board_dir), leaderboard.manifest(pl),
-                             {leaderboard.entry_name(s, p): results.jsonable(
-                                 leaderboard.config_lib.default_dict(sp))
-                              for (s, p), sp in pl.entries.items()})
+    leaderboard.check_resume(str(board_dir), pl)
     assert "lidar_chunk" in json.load(open(path))["entries"]["open__reactive"]["config"]["env"]
     edit(lambda c: c["env"].pop("time_limit"))           # this command sets 3 s: not the default
     with pytest.raises(ConfigError, match="config of"):

@@ -135,8 +135,7 @@ def test_refuses_to_resume_a_different_sweep(small_sweep):
     man["base_config"]["env"]["time_limit"] = json.loads(keep)["base_config"]["env"]["time_limit"]
     with open(path, "w") as f:
       json.dump(man, f)
-    sweep._check_resume(out, sweep.manifest(sw, N, 5),
-                        results.jsonable(config_lib.default_dict(sw.base)))
+    sweep._check_resume(out, sweep.manifest(sw, N, 5), sw.base)
   finally:
     with open(path, "w") as f:
       f.write(keep)

@@ -120,7 +120,6 @@ def plan(policies_arg: str | None = None, scenarios_arg: str | None = None, robo
   is skipped and listed too, e.g. a PPO policy trained for the TurtleBot3 on
   barn's Jackal)."""
   import policies
-  from eval.pipeline import spec as config_lib
   from mjx_env import scenarios as scenario_lib
   if num_episodes < 1:
     raise ConfigError(f"--num-episodes={num_episodes}: must be >= 1")
@@ -170,14 +169,14 @@ def manifest(pl: Plan) -> dict:
                       for (s, p), sp in pl.entries.items()}}
 
 
-def check_resume(out: str, man: dict, defaults: dict | None = None) -> None:
-  """Writes the manifest, or checks this command against the one there:
-  seed, episode count, robot and versions must agree, and so must the config
-  of every entry both name (spec.same_config: a field the manifest predates
-  matches its default, `defaults[name]`); entries new to the directory are
-  added."""
+def check_resume(out: str, pl: Plan) -> None:
+  """Writes the plan's manifest, or checks it against the one there: seed,
+  episode count, robot and versions must agree, and so must the config of
+  every entry both name (spec.same_config: a field the manifest predates
+  matches its default); entries new to the directory are added."""
   path = os.path.join(out, MANIFEST)
-  new = results.jsonable(man)
+  new = results.jsonable(manifest(pl))
+  specs = {entry_name(s, p): sp for (s, p), sp in pl.entries.items()}
   if os.path.exists(path):
     old = results.read_json(path)
     for k in ("seed", "num_episodes", "robot", "versions"):
@@ -185,8 +184,8 @@ def check_resume(out: str, man: dict, defaults: dict | None = None) -> None:
         raise ConfigError(f"leaderboard {out}: cannot resume, its {k} differs from this command's "
                           f"(use a new --out, or delete {path} to start over)")
     for name, e in new["entries"].items():
-      if name in old["entries"] and not config_lib.same_config(
-          old["entries"][name], e, {"config": (defaults or {}).get(name)}):
+      if name in old["entries"] and old["entries"][name] != e and not config_lib.same_config(
+          old["entries"][name], e, {"config": results.jsonable(config_lib.default_dict(specs[name]))}):
         raise ConfigError(f"leaderboard {out}: cannot resume, the config of {name} differs from "
                           f"this command's (use a new --out, or delete {path} to start over)")
     new = dict(new, entries={**old["entries"], **new["entries"]})
@@ -206,8 +205,7 @@ def run(pl: Plan, out: str, batch_size: int | None = None, log=None) -> dict | N
 
   def done_entries():
     results.prepare_out_dir(out)
-    check_resume(out, manifest(pl), {entry_name(s, p): results.jsonable(config_lib.default_dict(sp))
-                                     for (s, p), sp in pl.entries.items()})
+    check_resume(out, pl)
     return [entry_done(out, *k) for k in keys]
 
   done = distributed.coordinator_first(done_entries, len(keys))
@@ -399,7 +397,6 @@ def add_leaderboard_parser(sub) -> None:
 
 
 def cmd_leaderboard(a) -> int:
-  from eval.pipeline import spec as config_lib
   from eval.pipeline import distributed
   pl = plan(a.policies, a.scenarios, a.robot, a.num_episodes, a.seed, a.sets, a.skip_incompatible)
   config_lib.check_run_size(a.num_episodes, a.batch_size, flags=True)

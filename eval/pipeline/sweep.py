@@ -129,10 +129,10 @@ def manifest(sw: Sweep, num_episodes: int, seed: int) -> dict:
           "policy_source": loading.provenance(sw.base.policy)}
 
 
-def _check_resume(out: str, man: dict, defaults: dict | None = None) -> None:
+def _check_resume(out: str, man: dict, base: config_lib.RunSpec) -> None:
   """Writes the manifest, or checks this command against the one there; a
-  base_config field the manifest predates matches its default (`defaults`,
-  spec.same_config)."""
+  base_config field the manifest predates matches its default in `base`'s
+  scenario, controller and robot (spec.same_config)."""
   path = os.path.join(out, MANIFEST)
   if not os.path.exists(path):
     results.write_json(path, man)
@@ -141,8 +141,8 @@ def _check_resume(out: str, man: dict, defaults: dict | None = None) -> None:
   new = results.jsonable(man)
   for k in ("scenario", "policy", "robot", "num_episodes", "seed", "base_config", "grid", "versions",
             "policy_source"):
-    same = (config_lib.same_config(old.get(k), new.get(k), defaults) if k == "base_config"
-            else old.get(k) == new.get(k))
+    same = old.get(k) == new.get(k) or (k == "base_config" and config_lib.same_config(
+        old.get(k), new.get(k), results.jsonable(config_lib.default_dict(base))))
     if not same:
       raise ConfigError(f"sweep {out}: cannot resume, its {k} differs from this command's "
                         f"(use a new --out, or delete {path} to start over)")
@@ -175,7 +175,7 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
 
   def done_cells():
     results.prepare_out_dir(out)
-    _check_resume(out, man, results.jsonable(config_lib.default_dict(sw.base)))
+    _check_resume(out, man, sw.base)
     return [cell_done(out, i) for i in range(len(sw.cells))]
 
   done = distributed.coordinator_first(done_cells, len(sw.cells))
