@@ -7,7 +7,7 @@ import io as _io
 with _contextlib.redirect_stdout(_io.StringIO()):
   from mujoco import mjx as _mjx  # noqa: F401
 
-from mjx_env.env import EnvConfig, NavEnv, SimState, make, world_key  # noqa: E402
+from mjx_env.env import EnvConfig, NavEnv, RewardWeights, SimState, make, world_key  # noqa: E402
 from mjx_env.episode import Episode  # noqa: E402
 from mjx_env.observation import Observation  # noqa: E402
 from mjx_env.outcomes import (  # noqa: E402
@@ -15,6 +15,6 @@ from mjx_env.outcomes import (  # noqa: E402
 from mjx_env.struct import ConfigError  # noqa: E402
 from mjx_env.world import World  # noqa: E402
 
-__all__ = ["make", "NavEnv", "EnvConfig", "Observation", "Episode", "SimState", "World",
+__all__ = ["make", "NavEnv", "EnvConfig", "RewardWeights", "Observation", "Episode", "SimState", "World",
            "world_key", "OUTCOMES", "ConfigError", "NUMERICAL_FAILURE", "COLLISION", "SUCCESS",
            "STUCK", "TIMEOUT", "RUNNING"]

@@ -110,6 +110,19 @@ class EnvConfig:
 
 
 @struct.dataclass
+class RewardWeights:
+  """NavEnv.step's reward per control step, for learning (evaluation never
+  reads it): progress * (goal distance before - after) [m] - contact * (new
+  contacts) + success (once, on the step the episode succeeds) - turn_change *
+  |w_after - w_before| / w_max (the applied yaw rate's change over the step,
+  a smoothness term); 0 once the episode is over."""
+  progress: float = S(1.0, lo=0.0, hi=1e3, doc="per metre of progress toward the goal")
+  contact: float = S(1.0, lo=0.0, hi=1e3, doc="penalty per contact onset")
+  success: float = S(5.0, lo=0.0, hi=1e3, doc="bonus on the step the episode succeeds")
+  turn_change: float = S(0.0, lo=0.0, hi=1e3, doc="penalty per |delta w| / w_max between control steps")
+
+
+@struct.dataclass
 class SimState:
   world: World
   physics: object             # mjx.Data
@@ -153,7 +166,7 @@ class NavEnv(brax_base.Env):
 
   def __init__(self, scenario: str = "clutter", scenario_config=None,
                config: EnvConfig | None = None, normalize_action: bool = False,
-               obs_bins: int = 36):
+               obs_bins: int = 36, reward_weights: RewardWeights | None = None):
     cfg_cls, gen = scenarios.get(scenario)
     self.scenario = scenario
     self.scenario_config = cfg_cls() if scenario_config is None else scenario_config
@@ -165,6 +178,8 @@ class NavEnv(brax_base.Env):
     self.info = scenarios.info(scenario)
     self.normalize_action = normalize_action
     self.obs_bins = obs_bins
+    self.reward_weights = RewardWeights() if reward_weights is None else reward_weights
+    struct.validate(self.reward_weights, "reward.")
     c = self.config
     self.drive = make_drive(self.robot, self.scenario_config.num_boxes, self.scenario_config.num_pillars,
                             c.drive, c.backend, c.physics_dt, c.solver_iterations)
@@ -266,14 +281,19 @@ class NavEnv(brax_base.Env):
                          reward=self.reward(sim, new), done=new.episode.done.astype(jnp.float32))
 
   def reward(self, sim: SimState, new: SimState) -> jax.Array:
-    """For learning: progress toward the goal [m], -1 per contact onset, +5 on
-    reaching it; 0 once the episode is over."""
+    """For learning, with self.reward_weights (RewardWeights; by default
+    progress toward the goal [m], -1 per contact onset, +5 on reaching it);
+    0 once the episode is over."""
+    rw = self.reward_weights
     g0 = world_lib.goal_distance(sim.world, self.drive.pose(sim.physics)[:2])
     g1 = world_lib.goal_distance(new.world, self.drive.pose(new.physics)[:2])
     ep = new.episode
     onset = (ep.collisions - sim.episode.collisions).astype(jnp.float32)
+    succeeded = ((ep.outcome == SUCCESS) & ~sim.episode.done).astype(jnp.float32)
+    turn = jnp.abs(new.twist[1] - sim.twist[1]) / self.robot.w_max
     reward = jnp.where(sim.episode.done, 0.0,
-                       (g0 - g1) - 1.0 * onset + 5.0 * ((ep.outcome == SUCCESS) & ~sim.episode.done))
+                       rw.progress * (g0 - g1) - rw.contact * onset + rw.success * succeeded
+                       - rw.turn_change * turn)
     return reward.astype(jnp.float32)
 
   def flat_obs(self, obs: Observation) -> jax.Array:

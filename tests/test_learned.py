@@ -101,6 +101,8 @@ def test_training_writes_a_loadable_policy_directory(trained):
   assert spec["network"]["policy_hidden"] == [16, 16] and spec["network"]["activation"] == "swish"
   assert spec["training"]["num_envs"] == 16 and spec["training"]["scenario"] == "open"
   assert spec["training"]["env_config"]["time_limit"] == 3.0 and spec["seed"] == 0
+  assert spec["reward"] == {**spec["reward"], "progress_per_m": 1.0, "contact_onset": -1.0, "success": 5.0,
+                            "turn_change_per_w_max": -0.0}
   # saved after every evaluation while training; the last save says it finished
   assert spec["training"]["finished"] is True and spec["training"]["steps_done"] >= STEPS
   assert spec["versions"]["brax"] and spec["versions"]["jax"]
@@ -124,6 +126,28 @@ def test_short_run_raises_the_return(trained):
   rows = trained["rows"]
   first, last = rows[0]["eval_reward"], rows[-1]["eval_reward"]
   assert last > first + 0.2, (first, last)
+
+
+def test_reward_weights_scale_their_terms(env, states):
+  """NavEnv's reward with RewardWeights: progress x2 and a turn-change penalty
+  give 2 * (the default reward) - 0.5 * |w after - w before| / w_max on a
+  step with no contact and no success."""
+  from mjx_env.env import RewardWeights
+  other = NavEnv("open", env.scenario_config, env.config, normalize_action=True,
+                 reward_weights=RewardWeights(progress=2.0, turn_change=0.5))
+  s0 = jax.tree.map(lambda x: x[0], states)
+
+  @jax.jit
+  def both(a):
+    n0, n1 = env.step(s0, a), other.step(s0, a)
+    return n0.reward, n1.reward, n1.pipeline_state.twist, n1.pipeline_state.episode.collisions
+  r0, r1, twist, coll = both(jnp.array([1.0, 1.0]))
+  assert int(coll) == 0 and float(r0) > 0.0           # drove toward the goal, touched nothing
+  turn = abs(float(twist[1]) - float(s0.pipeline_state.twist[1])) / env.robot.w_max
+  assert turn > 0.05
+  np.testing.assert_allclose(float(r1), 2.0 * float(r0) - 0.5 * turn, rtol=1e-5, atol=1e-7)
+  with pytest.raises(ConfigError, match="reward.contact"):
+    NavEnv("open", env.scenario_config, env.config, reward_weights=RewardWeights(contact=-1.0))
 
 
 def test_flat_obs_equals_the_env_bitwise(env, states, observations):
@@ -218,6 +242,7 @@ def _args(*argv):
     (["--backend", "gpu"], "--backend"),
     (["--num-envs", "12", "--batch-size", "5"], "num_envs"),
     (["--obs-bins", "7"], "obs_bins"),
+    (["--reward-contact", "-1"], "reward_contact"),
 ])
 def test_bad_train_input_is_one_line_before_compile(tmp_path, argv, match):
   with pytest.raises(ConfigError, match=match) as e:

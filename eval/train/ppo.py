@@ -24,10 +24,13 @@ The task, exactly as the trainer sees it:
 - Action, (2,) in [-1, 1]: clip(a, -1, 1) * (v_max, w_max) is the commanded
   twist (m/s, rad/s), then the robot's acceleration limits apply. The policy is
   brax's tanh-normal; the saved policy acts with its mode, tanh(mean).
-- Reward, NavEnv.step's and nothing else, per control step:
-    +1 per metre of progress (goal distance before - after the step),
-    -1 per contact onset (a new collision),
-    +5 once, on the step the episode succeeds; 0 after the episode ended.
+- Reward, NavEnv.step's and nothing else, per control step, with the
+  reward_* weights (mjx_env.env.RewardWeights; defaults in brackets):
+    +reward_progress [1] per metre of progress (goal distance before - after),
+    -reward_contact [1] per contact onset (a new collision),
+    +reward_success [5] once, on the step the episode succeeds,
+    -reward_turn_change [0] * |w after - w before| / w_max (the applied yaw
+     rate's change over the step: a smoothness term); 0 after the episode ended.
   The `reward_scaling` option multiplies it inside the PPO loss only.
 - Episodes: brax's training wrappers (train's wrap_env: VmapWrapper,
   EpisodeWrapper(episode_length), AutoResetWrapper). episode_length defaults to
@@ -61,7 +64,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from mjx_env import robots, scenarios, struct
-from mjx_env.env import COLLISION, SUCCESS, EnvConfig, NavEnv
+from mjx_env.env import COLLISION, SUCCESS, EnvConfig, NavEnv, RewardWeights
 from mjx_env.struct import ConfigError
 from policies import learned
 
@@ -96,6 +99,11 @@ class TrainConfig:
   value_hidden: str = S("64,64", doc="value MLP hidden layer sizes, comma list")
   activation: str = S("swish", choices=learned.ACTIVATIONS, doc="hidden activation (flax.linen)")
   obs_bins: int = S(36, lo=1, hi=100000, doc="lidar bins of the observation (must divide num_rays)")
+  reward_progress: float = S(1.0, lo=0.0, hi=1e3, doc="reward per metre of progress toward the goal")
+  reward_contact: float = S(1.0, lo=0.0, hi=1e3, doc="penalty per contact onset")
+  reward_success: float = S(5.0, lo=0.0, hi=1e3, doc="bonus on the step the episode succeeds")
+  reward_turn_change: float = S(0.0, lo=0.0, hi=1e3,
+                                doc="penalty per |delta w| / w_max between control steps (smoothness)")
 
   def check(self, prefix="train."):
     struct.validate(self, prefix)
@@ -104,6 +112,11 @@ class TrainConfig:
     struct.require((self.batch_size * self.num_minibatches) % self.num_envs == 0,
                    f"{prefix}batch_size * num_minibatches = {self.batch_size * self.num_minibatches} "
                    f"must be a multiple of {prefix}num_envs={self.num_envs}")
+
+  @property
+  def reward_weights(self) -> RewardWeights:
+    return RewardWeights(progress=self.reward_progress, contact=self.reward_contact,
+                         success=self.reward_success, turn_change=self.reward_turn_change)
 
   @property
   def policy_layers(self) -> tuple[int, ...]:
@@ -341,7 +354,8 @@ def _spec(scenario, scenario_config, env_config, robot, cfg: TrainConfig, episod
       "network": {"policy_hidden": list(cfg.policy_layers), "value_hidden": list(cfg.value_layers),
                   "activation": cfg.activation, "distribution": "tanh_normal",
                   "normalize_observations": cfg.normalize_observations},
-      "reward": {"progress_per_m": 1.0, "contact_onset": -1.0, "success": 5.0,
+      "reward": {"progress_per_m": cfg.reward_progress, "contact_onset": -cfg.reward_contact,
+                 "success": cfg.reward_success, "turn_change_per_w_max": -cfg.reward_turn_change,
                  "source": "NavEnv.step"},
       "training": {"scenario": scenario, "backend": backend, "episode_length": episode_length,
                    "scenario_config": struct.to_dict(scenario_config),
@@ -380,7 +394,8 @@ def train(scenario: str = "clutter", robot: str | None = None, num_timesteps: in
   from brax.training.agents.ppo import train as ppo_train
   from flax import linen
 
-  env = NavEnv(scenario, sc, ec, normalize_action=True, obs_bins=cfg.obs_bins)
+  env = NavEnv(scenario, sc, ec, normalize_action=True, obs_bins=cfg.obs_bins,
+               reward_weights=cfg.reward_weights)
   spec = _spec(scenario, sc, ec, spec_robot, cfg, episode_length, ec.backend, env.observation_size)
   header = {"scenario": scenario, "robot": ec.robot, "backend": ec.backend,
             "num_timesteps": cfg.num_timesteps, "seed": cfg.seed, "num_envs": cfg.num_envs,
@@ -456,13 +471,19 @@ def add_train_parser(subparsers) -> Any:
   p.add_argument("--entropy-cost", type=float, default=None)
   p.add_argument("--discounting", type=float, default=None)
   p.add_argument("--obs-bins", type=int, default=None)
+  p.add_argument("--reward-progress", type=float, default=None, help="per metre of progress (default 1)")
+  p.add_argument("--reward-contact", type=float, default=None, help="penalty per contact onset (default 1)")
+  p.add_argument("--reward-success", type=float, default=None, help="bonus on success (default 5)")
+  p.add_argument("--reward-turn-change", type=float, default=None,
+                 help="penalty per |delta w| / w_max between control steps (default 0)")
   p.add_argument("--quiet", action="store_true", help="no progress output")
   return p
 
 
 _OPTIONS = ("num_envs", "episode_length", "learning_rate", "batch_size", "num_minibatches",
             "unroll_length", "num_evals", "num_eval_envs", "num_resets_per_eval", "entropy_cost",
-            "discounting", "obs_bins")
+            "discounting", "obs_bins", "reward_progress", "reward_contact", "reward_success",
+            "reward_turn_change")
 
 
 def options_from_args(a) -> dict:
