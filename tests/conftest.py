@@ -2,7 +2,12 @@
 functions are shared at module or session scope and batch sizes stay small."""
 import os
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
+# XLA:CPU's legacy loop emitters instead of its fusion emitters: the same
+# results (episode records compared bitwise on MJX and planar programs) for
+# about 30% less compile time, which is most of this suite's time
+# (BENCHMARKS.md, "The test suite on 2 CPU cores"). The test subprocesses
+# inherit the flags.
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false --xla_cpu_use_fusion_emitters=false")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

@@ -42,7 +42,7 @@ def test_bench_scaling_run_on_two_devices(tmp_path):
   its efficiency and the same outcomes as one device for the shared episodes."""
   import json
   out = tmp_path / "bench.json"
-  env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+  env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count=2 {os.environ.get('XLA_FLAGS', '')}")
   subprocess.run([sys.executable, "-m", "eval.cli", "bench", "--devices", "1,2", "--backends", "planar",
                   "--batch-sizes", "4", "--lidar-batches", "4", "--baseline-episodes", "0",
                   "--time-limit", "2", "--out", str(out), "--quiet"], env=env, check=True,
