@@ -4,7 +4,7 @@ import os
 
 # XLA:CPU's legacy loop emitters instead of its fusion emitters: the same
 # results (episode records compared bitwise on MJX and planar programs) for
-# about 30% less compile time, which is most of this suite's time
+# a fifth less compile time in the suite, compiles being most of its time
 # (BENCHMARKS.md, "The test suite on 2 CPU cores"). The test subprocesses
 # inherit the flags.
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false --xla_cpu_use_fusion_emitters=false")

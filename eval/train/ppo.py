@@ -54,6 +54,7 @@ Bad input raises ConfigError (one line) before anything compiles.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import functools
 import io
 import os
@@ -71,6 +72,12 @@ from policies import learned
 S = struct.static
 ALGOS = ("ppo",)
 BACKENDS = ("planar", "mjx")
+
+
+def _reward_field(name: str):
+  """TrainConfig's field for RewardWeights' field `name` (same default, bounds, doc)."""
+  f = {f.name: f for f in dataclasses.fields(RewardWeights)}[name]
+  return S(f.default, lo=f.metadata["lo"], hi=f.metadata["hi"], doc=f.metadata["doc"])
 
 
 @struct.dataclass
@@ -99,11 +106,11 @@ class TrainConfig:
   value_hidden: str = S("64,64", doc="value MLP hidden layer sizes, comma list")
   activation: str = S("swish", choices=learned.ACTIVATIONS, doc="hidden activation (flax.linen)")
   obs_bins: int = S(36, lo=1, hi=100000, doc="lidar bins of the observation (must divide num_rays)")
-  reward_progress: float = S(1.0, lo=0.0, hi=1e3, doc="reward per metre of progress toward the goal")
-  reward_contact: float = S(1.0, lo=0.0, hi=1e3, doc="penalty per contact onset")
-  reward_success: float = S(5.0, lo=0.0, hi=1e3, doc="bonus on the step the episode succeeds")
-  reward_turn_change: float = S(0.0, lo=0.0, hi=1e3,
-                                doc="penalty per |delta w| / w_max between control steps (smoothness)")
+  # NavEnv's RewardWeights as train.reward_* fields: defaults, bounds and docs from there
+  reward_progress: float = _reward_field("progress")
+  reward_contact: float = _reward_field("contact")
+  reward_success: float = _reward_field("success")
+  reward_turn_change: float = _reward_field("turn_change")
 
   def check(self, prefix="train."):
     struct.validate(self, prefix)
@@ -115,8 +122,7 @@ class TrainConfig:
 
   @property
   def reward_weights(self) -> RewardWeights:
-    return RewardWeights(progress=self.reward_progress, contact=self.reward_contact,
-                         success=self.reward_success, turn_change=self.reward_turn_change)
+    return RewardWeights(**{n: getattr(self, "reward_" + n) for n in struct.field_names(RewardWeights)})
 
   @property
   def policy_layers(self) -> tuple[int, ...]:
@@ -354,8 +360,8 @@ def _spec(scenario, scenario_config, env_config, robot, cfg: TrainConfig, episod
       "network": {"policy_hidden": list(cfg.policy_layers), "value_hidden": list(cfg.value_layers),
                   "activation": cfg.activation, "distribution": "tanh_normal",
                   "normalize_observations": cfg.normalize_observations},
-      "reward": {"progress_per_m": cfg.reward_progress, "contact_onset": -cfg.reward_contact,
-                 "success": cfg.reward_success, "turn_change_per_w_max": -cfg.reward_turn_change,
+      "reward": {"progress_per_m": cfg.reward_progress, "contact_onset": 0.0 - cfg.reward_contact,
+                 "success": cfg.reward_success, "turn_change_per_w_max": 0.0 - cfg.reward_turn_change,
                  "source": "NavEnv.step"},
       "training": {"scenario": scenario, "backend": backend, "episode_length": episode_length,
                    "scenario_config": struct.to_dict(scenario_config),
@@ -471,19 +477,16 @@ def add_train_parser(subparsers) -> Any:
   p.add_argument("--entropy-cost", type=float, default=None)
   p.add_argument("--discounting", type=float, default=None)
   p.add_argument("--obs-bins", type=int, default=None)
-  p.add_argument("--reward-progress", type=float, default=None, help="per metre of progress (default 1)")
-  p.add_argument("--reward-contact", type=float, default=None, help="penalty per contact onset (default 1)")
-  p.add_argument("--reward-success", type=float, default=None, help="bonus on success (default 5)")
-  p.add_argument("--reward-turn-change", type=float, default=None,
-                 help="penalty per |delta w| / w_max between control steps (default 0)")
+  for f in dataclasses.fields(RewardWeights):
+    p.add_argument("--reward-" + f.name.replace("_", "-"), type=float, default=None,
+                   help=f"reward weight: {f.metadata['doc']} (default {f.default:g})")
   p.add_argument("--quiet", action="store_true", help="no progress output")
   return p
 
 
 _OPTIONS = ("num_envs", "episode_length", "learning_rate", "batch_size", "num_minibatches",
             "unroll_length", "num_evals", "num_eval_envs", "num_resets_per_eval", "entropy_cost",
-            "discounting", "obs_bins", "reward_progress", "reward_contact", "reward_success",
-            "reward_turn_change")
+            "discounting", "obs_bins", *("reward_" + n for n in struct.field_names(RewardWeights)))
 
 
 def options_from_args(a) -> dict:
