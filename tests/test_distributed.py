@@ -7,10 +7,11 @@ same command resumes it; an incomplete setup is one line and exit status 2.
 
 Compiles dominate: a process other than 0 never reads CPU programs from the
 compile cache (JAX keys them by process), so every launch compiles there.
-So there are three launches: the eval on 2 processes and the sweep on 3
-start together, the sweep's rerun after its kill (on 2 processes, so a
-resume with another process count is covered too); the one-process references
-run in this process meanwhile.
+So there are two launches: the eval on 2 processes and the sweep on 3
+start together, and the one-process references run in this process
+meanwhile. The killed sweep is resumed in this process, on one process: a
+resume need not use the killed run's process count, and its program is the
+reference's, already compiled.
 """
 import concurrent.futures
 import json
@@ -107,9 +108,9 @@ def _without_timing(path) -> dict:
   return {k: v for k, v in json.loads(open(path).read()).items() if k != "timing"}
 
 
-def _killed_then_resumed(d, stop) -> dict:
+def _killed(d, stop) -> dict:
   """The sweep on 3 processes; process 1 killed once the first cell is
-  written; what the survivors did and left; then the same command again."""
+  written; what the survivors did and left (the test resumes it)."""
   out = d / "out"
   first = out / "cells" / "cell_0000" / "summary.json"
   r = Run(3, SWEEP, str(out), d / "killed")
@@ -130,24 +131,19 @@ def _killed_then_resumed(d, stop) -> dict:
   got["done"] = sorted(c for c in os.listdir(out / "cells") if (out / "cells" / c / "summary.json").exists())
   got["done_bytes"] = {c: _bytes(out / "cells" / c / "episodes.parquet") for c in got["done"]}
   got["first"] = first.stat()
-  assert not stop.is_set(), "stopped"
-  # the rerun on 2 processes: a resume need not use the killed run's process
-  # count (and it is one compile fewer than 3)
-  got["rerun"] = Run(2, SWEEP, str(out), d / "rerun")
-  got["rerun"].wait()
   return got
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-  """The eval on 2 processes and the killed-then-resumed sweep on 3, started
+  """The eval on 2 processes and the killed sweep on 3, started
   together, and the one-process eval and sweep through the same CLI in this
   process meanwhile (the compiles overlap on the cores)."""
   d = tmp_path_factory.mktemp("runs")
   ns = types.SimpleNamespace(one=d / "one", eval_out=d / "eval2" / "out")
   ns.eval = Run(2, EVAL, str(ns.eval_out), d / "eval2" / "logs")
   pool, stop = concurrent.futures.ThreadPoolExecutor(1), threading.Event()
-  ns.sweep = pool.submit(_killed_then_resumed, d / "sweep3", stop)
+  ns.sweep = pool.submit(_killed, d / "sweep3", stop)
   try:
     for argv, name in ((EVAL, "eval"), (SWEEP, "sweep")):
       assert cli.main(argv + ["--out", str(ns.one / name)]) == 0
@@ -183,7 +179,7 @@ def test_killed_sweep_fails_at_once_and_resumes(runs):
   for c, b in got["done_bytes"].items():
     assert b == _bytes(ref / "cells" / c / "episodes.parquet"), c
 
-  got["rerun"].check()
+  assert cli.main(SWEEP + ["--out", str(out)]) == 0    # resumed on one process
   assert _bytes(out / "sweep.parquet") == _bytes(ref / "sweep.parquet")
   for c in sorted(os.listdir(ref / "cells")):
     assert _bytes(out / "cells" / c / "episodes.parquet") == _bytes(ref / "cells" / c / "episodes.parquet")
