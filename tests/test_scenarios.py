@@ -504,30 +504,31 @@ SMOKE_CONFIG = {"clutter": ClutterConfig(density=0.3, max_boxes=10, max_pillars=
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
 def test_navenv_smoke(name):
-  """Reset and 3 control steps through NavEnv: values on the planar backend
-  (one compile per scenario), and the same program traced on MJX, where an
-  unsupported collision pair or a shape error of the scenario's slots fails
-  at trace time (MJX values on clutter and maps: test_backends, test_maps)."""
+  """Reset and 3 control steps through NavEnv: values of a 2-world batch on
+  the planar backend (one compile per scenario), and one world's program
+  traced on MJX, where an unsupported collision pair or a shape error of the
+  scenario's slots fails at trace time (tracing it unbatched costs a third
+  less; MJX batches run on clutter and maps in test_backends, test_maps)."""
   def program(backend):
     env = mjx_env.NavEnv(name, SMOKE_CONFIG.get(name),
                          mjx_env.EnvConfig(robot=SMOKE_ROBOT.get(name, "turtlebot3_burger"), time_limit=5.0,
                                            backend=backend))
 
-    def run(keys):
-      s0 = jax.vmap(env.reset)(keys)
+    def run(key):
+      s0 = env.reset(key)
 
       def body(s, _):
-        return jax.vmap(env.step)(s, jnp.tile(jnp.array([0.1, 0.2]), (2, 1))), None
+        return env.step(s, jnp.array([0.1, 0.2])), None
 
       s, _ = jax.lax.scan(body, s0, None, length=3)
       return s0.pipeline_state.episode, s.pipeline_state.episode, s.obs
     return run
 
   keys = jax.random.split(jax.random.PRNGKey(5), 2)
-  ep0, ep, obs = _compile(program("planar"), keys)(keys)
-  shapes = jax.eval_shape(program("mjx"), keys)
+  ep0, ep, obs = _compile(jax.vmap(program("planar")), keys)(keys)
+  shapes = jax.eval_shape(program("mjx"), keys[0])
   assert jax.tree.map(lambda a: (a.shape, a.dtype), shapes) == \
-      jax.tree.map(lambda a: (a.shape, a.dtype), (ep0, ep, obs))
+      jax.tree.map(lambda a: (a.shape[1:], a.dtype), (ep0, ep, obs))
   assert np.all(np.asarray(ep.outcome) == mjx_env.RUNNING)     # 0.3 s in: nothing hit, nothing ended
   assert not np.any(ep.collided) and np.all(ep.min_clearance > 0)
   np.testing.assert_allclose(ep.time, 0.3, atol=1e-5)
