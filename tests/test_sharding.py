@@ -4,33 +4,37 @@ import os
 import subprocess
 import sys
 
+import jax
 import numpy as np
 
-SCRIPT = """
+from eval.pipeline import evaluation
+from eval.pipeline import spec as config
+
+SETS = ["time_limit=3", "env.backend=planar"]
+SCRIPT = f"""
 import sys, numpy as np, jax
 from eval.pipeline import spec as config
 from eval.pipeline import evaluation
-spec = config.resolve(sets=["time_limit=3", "env.backend=planar"])
+spec = config.resolve(sets={SETS!r})
 rec, _ = evaluation.run_episodes(spec, np.arange(8), 0, solvable=False)
 assert jax.device_count() == int(sys.argv[2]), jax.devices()
-np.savez(sys.argv[1], **{k: v for k, v in rec.items() if v.dtype.kind != "U"})
+np.savez(sys.argv[1], **{{k: v for k, v in rec.items() if v.dtype.kind != "U"}})
 """
 
 
-def _run(tmp_path, devices):
-  out = str(tmp_path / f"rec{devices}.npz")
-  # One device keeps the suite's XLA flags (part of the compile cache key), so
-  # it reuses the program test_guarantees compiles for the same spec and batch.
-  env = dict(os.environ)
-  if devices > 1:
-    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices} {env.get('XLA_FLAGS', '')}"
-  subprocess.run([sys.executable, "-c", SCRIPT, out, str(devices)], env=env, check=True,
-                 capture_output=True)
-  return dict(np.load(out))
+def _records(rec) -> dict:
+  return {k: np.asarray(v) for k, v in rec.items() if np.asarray(v).dtype.kind != "U"}
 
 
 def test_four_devices_match_one(tmp_path):
-  one, four = _run(tmp_path, 1), _run(tmp_path, 4)
+  """Four devices in a subprocess (the device count is fixed at start-up);
+  one in this process, the program test_guarantees runs for the same spec."""
+  assert jax.device_count() == 1
+  one = _records(evaluation.run_episodes(config.resolve(sets=SETS), np.arange(8), 0, solvable=False)[0])
+  out = str(tmp_path / "rec4.npz")
+  env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count=4 {os.environ.get('XLA_FLAGS', '')}")
+  subprocess.run([sys.executable, "-c", SCRIPT, out, "4"], env=env, check=True, capture_output=True)
+  four = dict(np.load(out))
   assert sorted(one) == sorted(four)
   for k in one:
     np.testing.assert_array_equal(one[k], four[k], err_msg=k)
