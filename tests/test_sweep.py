@@ -150,7 +150,7 @@ def test_kill_and_resume(tmp_path):
           "--max-worlds",
           str(N), "--no-plots", "--quiet"]
   ref = str(tmp_path / "ref")
-  subprocess.run(argv + ["--out", ref], env=env, check=True, capture_output=True)  # fills the cache
+  assert cli.main(argv[3:] + ["--out", ref]) == 0   # in this process: compiles and fills the cache
   t0 = time.perf_counter()
   subprocess.run(argv + ["--out", str(tmp_path / "ref2")], env=env, check=True, capture_output=True)
   warm = time.perf_counter() - t0
