@@ -145,12 +145,11 @@ def test_kill_and_resume(tmp_path):
   """kill -9 at random moments, up to 6 times, then finish: same results as an
   uninterrupted run, no cell lost or duplicated."""
   env = dict(os.environ, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")  # cache dir: conftest
-  argv = [sys.executable, "-m", "eval.cli", "sweep", "--grid", "r_safe=0.3,0.45,0.6", "--grid",
-          "beta=0,0.4", "--num-episodes", str(N), "--seed", "9", "--set", SHORT[0], "--set", SHORT[1],
-          "--max-worlds",
-          str(N), "--no-plots", "--quiet"]
+  args = ["sweep", "--grid", "r_safe=0.3,0.45,0.6", "--grid", "beta=0,0.4", "--num-episodes", str(N),
+          "--seed", "9", "--set", SHORT[0], "--set", SHORT[1], "--max-worlds", str(N), "--no-plots", "--quiet"]
+  argv = [sys.executable, "-m", "eval.cli", *args]
   ref = str(tmp_path / "ref")
-  assert cli.main(argv[3:] + ["--out", ref]) == 0   # in this process: compiles and fills the cache
+  assert cli.main(args + ["--out", ref]) == 0   # in this process: compiles and fills the cache
   t0 = time.perf_counter()
   subprocess.run(argv + ["--out", str(tmp_path / "ref2")], env=env, check=True, capture_output=True)
   warm = time.perf_counter() - t0

@@ -360,6 +360,7 @@ def _spec(scenario, scenario_config, env_config, robot, cfg: TrainConfig, episod
       "network": {"policy_hidden": list(cfg.policy_layers), "value_hidden": list(cfg.value_layers),
                   "activation": cfg.activation, "distribution": "tanh_normal",
                   "normalize_observations": cfg.normalize_observations},
+      # 0.0 - w, not -w: an off weight is recorded as 0.0, not -0.0
       "reward": {"progress_per_m": cfg.reward_progress, "contact_onset": 0.0 - cfg.reward_contact,
                  "success": cfg.reward_success, "turn_change_per_w_max": 0.0 - cfg.reward_turn_change,
                  "source": "NavEnv.step"},
