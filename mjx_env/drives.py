@@ -26,8 +26,12 @@ class Drive(Protocol):
   num_pillars: int
   dt: float
 
-  def init(self, world: World) -> Any:
-    """The physics state at the world's start pose, at rest."""
+  def init(self, world: World, forward: bool = True) -> Any:
+    """The physics state at the world's start pose, at rest. `forward=False`
+    leaves an MJX drive's derived quantities (body poses, contacts,
+    constraint forces: mjx.forward's output) unset: every step computes
+    them from the state before it integrates, so the steps are the same bit
+    for bit (tests/test_env.py); the rollouts skip it (eval/pipeline/rollout.py)."""
 
   def pose(self, state: Any) -> jax.Array:
     """(x, y, yaw) now. Shape: (3,)."""

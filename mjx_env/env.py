@@ -229,12 +229,12 @@ class NavEnv(brax_base.Env):
     return (world.start[:2] + a * (world.goal - world.start[:2])).astype(jnp.float32)
 
   def reset(self, rng: jax.Array, scenario_config=None,
-            config: EnvConfig | None = None, episode=None) -> brax_base.State:
+            config: EnvConfig | None = None, episode=None, forward: bool = True) -> brax_base.State:
     """A new episode from its key (and, for episode-indexed scenarios, its
-    index): world, sensor noise and all."""
+    index): world, sensor noise and all. `forward=False`: see reset_world."""
     _, k_noise, k_run = jax.random.split(rng, 3)
     world, plan = self.world_and_plan(rng, scenario_config, episode)
-    return self.reset_world(world, k_noise, k_run, config, plan)
+    return self.reset_world(world, k_noise, k_run, config, plan, forward)
 
   def world_and_plan(self, rng: jax.Array, scenario_config=None, episode=None) -> tuple[World, jax.Array]:
     """The world of an episode key and its global plan: what `reset` builds
@@ -244,9 +244,14 @@ class NavEnv(brax_base.Env):
     return world, self.plan(world, scenario_config, episode)
 
   def reset_world(self, world: World, k_noise: jax.Array, k_run: jax.Array,
-                  config: EnvConfig | None = None, plan: jax.Array | None = None) -> brax_base.State:
+                  config: EnvConfig | None = None, plan: jax.Array | None = None,
+                  forward: bool = True) -> brax_base.State:
     """A new episode in a given world; `plan` (K, 2) world frame, default
-    the env's own plan of that world."""
+    the env's own plan of that world. `forward=False` leaves the MJX data's
+    derived quantities (body poses, contacts) unset until the first step
+    computes them (Drive.init): the same physics for less compile of an MJX
+    rollout (eval/experiments/reset_forward.py), for callers that read
+    nothing of the reset state's physics but its pose, as the rollouts."""
     c = self.config if config is None else config
     plan = self.plan(world) if plan is None else plan
     k_off, k_drift = jax.random.split(k_noise)
@@ -258,7 +263,7 @@ class NavEnv(brax_base.Env):
     f = jnp.float32
     z = jnp.zeros((), f)
     sim = SimState(
-        world=world, physics=self.drive.init(world), twist=jnp.zeros((2,), f), noise=noise,
+        world=world, physics=self.drive.init(world, forward), twist=jnp.zeros((2,), f), noise=noise,
         imu_bias_rate=c.imu_drift * jax.random.normal(k_drift, (), f),
         odom=jnp.zeros((3,), f), odom_distance=z, key=k_run,
         plan=obs_lib.to_odometry_frame(world, plan).astype(f),

@@ -54,13 +54,13 @@ class KinematicDrive(ObstacleSlots):
     object.__setattr__(self, "_mass", mass)
     object.__setattr__(self, "_fmax", fmax)
 
-  def init(self, world: World) -> mjx.Data:
+  def init(self, world: World, forward: bool = True) -> mjx.Data:
     _, _, box_m, _ = self._ids
     d = mjx.make_data(self.model)
     d = d.replace(qpos=world.start.astype(jnp.float32),
                   mocap_pos=self._mocap(world, 0.0, d.mocap_pos),
                   mocap_quat=d.mocap_quat.at[box_m].set(self._box_quats(world)))
-    return mjx.forward(self.world_model(world), d)
+    return mjx.forward(self.world_model(world), d) if forward else d
 
   def pose(self, d: mjx.Data) -> jax.Array:
     """(x, y, yaw) now: read from qpos, which is current after a step."""

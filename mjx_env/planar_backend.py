@@ -64,7 +64,7 @@ class PlanarBackend:
   num_pillars: int
   dt: float
 
-  def init(self, world: World) -> PlanarState:
+  def init(self, world: World, forward: bool = True) -> PlanarState:   # nothing derived to skip
     return PlanarState(qpos=world.start.astype(jnp.float32), qvel=jnp.zeros((3,), jnp.float32))
 
   def pose(self, s: PlanarState) -> jax.Array:

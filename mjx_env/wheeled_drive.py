@@ -231,7 +231,7 @@ class WheeledDrive(ObstacleSlots):
     object.__setattr__(self, "rest_z", float(d.qpos[2]))
     object.__setattr__(self, "rest_quat", qr / np.linalg.norm(qr))
 
-  def init(self, world: World) -> mjx.Data:
+  def init(self, world: World, forward: bool = True) -> mjx.Data:
     """At rest on the floor at world.start (x, y, yaw), wheels at angle 0."""
     _, _, box_m, _ = self._ids
     d = mjx.make_data(self.model)
@@ -242,7 +242,7 @@ class WheeledDrive(ObstacleSlots):
     qpos = d.qpos.at[0:2].set(start[:2]).at[2].set(self.rest_z).at[3:7].set(quat)
     d = d.replace(qpos=qpos, mocap_pos=self._mocap(world, 0.0, d.mocap_pos),
                   mocap_quat=d.mocap_quat.at[box_m].set(self._box_quats(world)))
-    return mjx.forward(self.world_model(world), d)
+    return mjx.forward(self.world_model(world), d) if forward else d
 
   def pose(self, d: mjx.Data) -> jax.Array:
     """(x, y, yaw) now, from the free joint's qpos (current after a step)."""

@@ -122,6 +122,30 @@ def test_wall_stops_the_body(small_env, fns):
   assert bool(ep.done) and int(ep.outcome) == COLLISION
 
 
+@pytest.mark.parametrize("drive", ["kinematic", "wheeled"])
+def test_reset_without_forward_steps_the_same(drive):
+  """The rollouts reset without MJX's forward (Drive.init with forward=False,
+  less compile): the physics step after it is the same bit for bit, with the
+  body in contact with a wall from the start."""
+  env = _env(drive=drive, time_limit=2.0)
+  w = _worldfor(env)
+  x = env.robot.radius + 0.04                 # the wall's face 1 cm inside the footprint
+  w = w.replace(box_pos=w.box_pos.at[0].set(jnp.array([x, 0.0])),
+                box_pos_to=w.box_pos.at[0].set(jnp.array([x, 0.0])),
+                box_half=w.box_half.at[0].set(jnp.array([0.05, 1.0])),
+                box_valid=w.box_valid.at[0].set(True))
+  d = env.drive
+
+  # The world an argument, as in a rollout (XLA would fold a constant one's
+  # arithmetic on the host, rounding it otherwise); one step program for both.
+  d0_f, d0_n = jax.jit(lambda w: (d.init(w), d.init(w, forward=False)))(w)
+  step = jax.jit(lambda w, d0: d.step(w, d0, jnp.array([0.2, 0.5]), jnp.float32(d.dt)))
+  d1_f, d1_n = step(w, d0_f), step(w, d0_n)
+  assert int(d0_f.ncon) > 0 and np.any(np.asarray(d0_f.contact.dist) < 0)   # in contact at the reset
+  np.testing.assert_array_equal(d.pose(d0_n), d.pose(d0_f))
+  jax.tree.map(np.testing.assert_array_equal, d1_n, d1_f)
+
+
 def test_collision_just_before_goal_is_collision(small_env, fns):
   """A graze on a pillar right before the goal: the goal is reached, but the
   outcome is collision (collision > success)."""

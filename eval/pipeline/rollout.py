@@ -82,13 +82,16 @@ def _record(ep: Episode, world) -> EpisodeRecord:
   )
 
 
-def episode_fn(env: NavEnv, policy):
-  """(params, key) -> (state, memory) initial pair, and the one-step function."""
+def episode_fn(env: NavEnv, policy, reset_forward: bool = False):
+  """(params, key) -> (state, memory) initial pair, and the one-step function.
+  The reset skips MJX's forward unless `reset_forward` (NavEnv.reset_world):
+  the first step computes it, and nothing here reads the reset state's
+  derived quantities (eval/experiments/reset_forward.py: what it saves)."""
   def init(params, key, scenario_config=None, config=None, world=None, episode=None, plan=None):
     if world is None:
-      return env.reset(key, scenario_config, config, episode), policy.init(params)
+      return env.reset(key, scenario_config, config, episode, reset_forward), policy.init(params)
     _, k_noise, k_run = jax.random.split(key, 3)
-    return env.reset_world(world, k_noise, k_run, config, plan), policy.init(params)
+    return env.reset_world(world, k_noise, k_run, config, plan, reset_forward), policy.init(params)
 
   def step(params, state, memory, config=None):
     tw, mem_n = policy.act(params, memory, state.pipeline_state.observation)
@@ -97,7 +100,7 @@ def episode_fn(env: NavEnv, policy):
   return init, step
 
 
-def make_runner(env: NavEnv, policy, chunk: int = CHUNK):
+def make_runner(env: NavEnv, policy, chunk: int = CHUNK, reset_forward: bool = False):
   """Returns run(params, keys, scenario_config=None, config=None, worlds=None,
   episodes=None, plans=None) -> EpisodeRecord of (n,) arrays, jitted.
 
@@ -106,8 +109,8 @@ def make_runner(env: NavEnv, policy, chunk: int = CHUNK):
   int32) unless a batch of worlds (n leading) is given: hand-made ones, or
   `make_prelude`'s, with their plans (n, K, 2); without plans a given world
   gets the env's own plan of it. See `make_grid_runner` for many parameter
-  sets on the same worlds."""
-  return jax.jit(_batched(env, policy, chunk))
+  sets on the same worlds. `reset_forward`: see episode_fn."""
+  return jax.jit(_batched(env, policy, chunk, reset_forward=reset_forward))
 
 
 def make_prelude(env: NavEnv):
@@ -122,8 +125,8 @@ def make_prelude(env: NavEnv):
   return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
 
 
-def _batched(env, policy, chunk, scenario_axis=False):
-  init, step = episode_fn(env, policy)
+def _batched(env, policy, chunk, scenario_axis=False, reset_forward=False):
+  init, step = episode_fn(env, policy, reset_forward)
 
   def run(params, keys, scenario_config=None, config=None, worlds=None, episodes=None, plans=None):
     # The limit comes from the traced config, so runs of any time limit share this program.
