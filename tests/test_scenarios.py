@@ -515,7 +515,7 @@ def test_navenv_smoke(name):
                                            backend=backend))
 
     def run(key):
-      s0 = env.reset(key)
+      s0 = env.reset(key, forward=False)   # as the rollouts: the step's forward is traced
 
       def body(s, _):
         return env.step(s, jnp.array([0.1, 0.2])), None
