@@ -20,7 +20,8 @@ def pair():
   out = {}
   for be in ("mjx", "planar"):
     env = _env(be)
-    reset = jax.jit(lambda w, env=env: env.reset_world(w, jax.random.PRNGKey(0), jax.random.PRNGKey(1)))
+    reset = jax.jit(lambda w, env=env: env.reset_world(w, jax.random.PRNGKey(0), jax.random.PRNGKey(1),
+                                                       forward=False))   # as the rollouts
     out[be] = (env, reset, jax.jit(env.step))
   return out
 

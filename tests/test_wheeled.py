@@ -122,7 +122,7 @@ def _floor(drive):
 
 def _one(drive, world, cmds, limited):
   robot = drive.robot
-  d0 = drive.init(world)
+  d0 = drive.init(world, forward=False)   # as the rollouts (the first step runs the forward)
 
   def f(carry, x):
     d, twist, odom = carry
