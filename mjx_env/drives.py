@@ -31,7 +31,8 @@ class Drive(Protocol):
     leaves an MJX drive's derived quantities (body poses, contacts,
     constraint forces: mjx.forward's output) unset: every step computes
     them from the state before it integrates, so the steps are the same bit
-    for bit (tests/test_env.py); the rollouts skip it (eval/pipeline/rollout.py)."""
+    for bit (tests/test_env.py, test_wheeled.py); the rollouts skip it
+    (eval/pipeline/rollout.py)."""
 
   def pose(self, state: Any) -> jax.Array:
     """(x, y, yaw) now. Shape: (3,)."""

@@ -3,8 +3,10 @@ import math
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
+from mujoco import mjx
 
 import mjx_env
 from mjx_env import world as world_lib
@@ -100,7 +102,8 @@ def test_velocity_and_acceleration_limits(small_env, fns):
 
 def test_wall_stops_the_body(small_env, fns):
   """Driving into a wall: MJX contact stops the body at the footprint, counted
-  as one collision onset, and the episode's outcome is collision."""
+  as one collision onset, and the episode's outcome is collision; in contact,
+  the step depends on the state alone."""
   env = small_env
   reset, step = fns
   w = _worldfor(env)
@@ -109,8 +112,26 @@ def test_wall_stops_the_body(small_env, fns):
                 box_half=w.box_half.at[0].set(jnp.array([0.05, 1.0])),
                 box_valid=w.box_valid.at[0].set(True))
   s = reset(w)
-  for _ in range(80):
-    s = step(s, jnp.array([0.22, 0.0]))
+  push = jnp.array([0.22, 0.0])
+  for _ in range(50):
+    s = step(s, push)
+  # Pressed against the wall, the episode still running, the step reads the
+  # state alone (mj_getState's integration state), not what the last forward
+  # left in the data: from the state in fresh data, the same compiled step
+  # gives the same bits. The rollouts rely on it (their reset skips the
+  # forward: Drive.init).
+  mx, d = env.drive.model, s.pipeline_state.physics
+  spec = int(mujoco.mjtState.mjSTATE_INTEGRATION) & ~int(mujoco.mjtState.mjSTATE_PLASTIC)  # none in MJX
+  fresh = mjx.set_state(mx, mjx.make_data(mx), mjx.get_state(mx, d, spec), spec)
+  fresh = jax.tree.map(lambda x: jnp.asarray(np.asarray(x)), fresh)   # uncommitted, as d: one program
+  assert not bool(s.pipeline_state.episode.done)
+  assert np.any(np.asarray(d.qfrc_constraint) != 0) and not np.any(np.asarray(fresh.qfrc_constraint))
+  compiled = step._cache_size()
+  jax.tree.map(np.testing.assert_array_equal,
+               step(s.replace(pipeline_state=s.pipeline_state.replace(physics=fresh)), push), step(s, push))
+  assert step._cache_size() == compiled
+  for _ in range(30):
+    s = step(s, push)
   ep = s.pipeline_state.episode
   x = float(s.pipeline_state.physics.qpos[0])
   assert 0.95 - env.robot.radius - 0.01 < x < 0.95 - env.robot.radius + 0.005
@@ -120,30 +141,6 @@ def test_wall_stops_the_body(small_env, fns):
     s = step(s, jnp.array([0.22, 0.0]))
   ep = s.pipeline_state.episode
   assert bool(ep.done) and int(ep.outcome) == COLLISION
-
-
-@pytest.mark.parametrize("drive", ["kinematic", "wheeled"])
-def test_reset_without_forward_steps_the_same(drive):
-  """The rollouts reset without MJX's forward (Drive.init with forward=False,
-  less compile): the physics step after it is the same bit for bit, with the
-  body in contact with a wall from the start."""
-  env = _env(drive=drive, time_limit=2.0)
-  w = _worldfor(env)
-  x = env.robot.radius + 0.04                 # the wall's face 1 cm inside the footprint
-  w = w.replace(box_pos=w.box_pos.at[0].set(jnp.array([x, 0.0])),
-                box_pos_to=w.box_pos.at[0].set(jnp.array([x, 0.0])),
-                box_half=w.box_half.at[0].set(jnp.array([0.05, 1.0])),
-                box_valid=w.box_valid.at[0].set(True))
-  d = env.drive
-
-  # The world an argument, as in a rollout (XLA would fold a constant one's
-  # arithmetic on the host, rounding it otherwise); one step program for both.
-  d0_f, d0_n = jax.jit(lambda w: (d.init(w), d.init(w, forward=False)))(w)
-  step = jax.jit(lambda w, d0: d.step(w, d0, jnp.array([0.2, 0.5]), jnp.float32(d.dt)))
-  d1_f, d1_n = step(w, d0_f), step(w, d0_n)
-  assert int(d0_f.ncon) > 0 and np.any(np.asarray(d0_f.contact.dist) < 0)   # in contact at the reset
-  np.testing.assert_array_equal(d.pose(d0_n), d.pose(d0_f))
-  jax.tree.map(np.testing.assert_array_equal, d1_n, d1_f)
 
 
 def test_collision_just_before_goal_is_collision(small_env, fns):

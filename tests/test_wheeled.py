@@ -322,7 +322,8 @@ def test_mjx_step_matches_c(sim):
   for contact in (False, True):
     ds = _random_states(drive, 16, contact, rng)
     dx = jax.tree.map(lambda *a: jnp.stack(a), *[mjx.put_data(m, d) for d in ds])
-    out = jax.device_get(step(drive.model, dx))
+    out_x = step(drive.model, dx)
+    out = jax.device_get(out_x)
     ncon = 0
     for i, d in enumerate(ds):
       mujoco.mj_step(m, d)
@@ -331,3 +332,14 @@ def test_mjx_step_matches_c(sim):
       np.testing.assert_allclose(out.qvel[i], d.qvel, atol=5e-3, rtol=5e-3, err_msg=f"qvel {i} {contact}")
       assert np.abs(d.actuator_force).max() < drive.torque_max   # no clamp: same dynamics
     assert ncon >= 1.5 * len(ds)   # wheels (and obstacles) really in contact
+  # The step reads the state alone (mj_getState's integration state), not what
+  # the last forward left in the data: on from `out` (in contact) and from its
+  # state in fresh data, the same compiled step gives the same bits. The
+  # rollouts rely on it (their reset skips the forward: Drive.init).
+  spec = int(mujoco.mjtState.mjSTATE_INTEGRATION) & ~int(mujoco.mjtState.mjSTATE_PLASTIC)  # none in MJX
+  mx = drive.model
+  fresh = jax.vmap(lambda d: mjx.set_state(mx, mjx.make_data(mx), mjx.get_state(mx, d, spec), spec))(out_x)
+  assert not np.array_equal(fresh.qfrc_constraint, out.qfrc_constraint)
+  compiled = step._cache_size()
+  jax.tree.map(np.testing.assert_array_equal, jax.device_get(step(mx, fresh)), jax.device_get(step(mx, out_x)))
+  assert step._cache_size() == compiled

@@ -2,8 +2,9 @@
 rollout program (eval/pipeline/rollout.py make_runner) with the reset's
 mjx.forward and without it (the rollouts' default, Drive.init(forward=False)),
 compiled back to back in this process, and how the two programs' episode
-records compare. The physics is the same (tests/test_env.py steps both
-reset states with one compiled step, bit for bit), but XLA compiles the two
+records compare. The physics is the same (tests/test_env.py and
+tests/test_wheeled.py: one compiled step from a state with its derived
+quantities and from the state alone, bit for bit), but XLA compiles the two
 programs differently, so a record may differ in its last bits: the columns
 that differ and the largest difference are reported.
 
