@@ -125,7 +125,7 @@ def make_prelude(env: NavEnv):
   return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
 
 
-def _batched(env, policy, chunk, scenario_axis=False, reset_forward=False):
+def _batched(env, policy, chunk, reset_forward=False):
   init, step = episode_fn(env, policy, reset_forward)
 
   def run(params, keys, scenario_config=None, config=None, worlds=None, episodes=None, plans=None):
