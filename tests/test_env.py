@@ -3,12 +3,11 @@ import math
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 import pytest
-from mujoco import mjx
 
 import mjx_env
+from mjx_state import state_only
 from mjx_env import world as world_lib
 from mjx_env.outcomes import COLLISION, STUCK, SUCCESS, TIMEOUT
 
@@ -120,10 +119,9 @@ def test_wall_stops_the_body(small_env, fns):
   # left in the data: from the state in fresh data, the same compiled step
   # gives the same bits. The rollouts rely on it (their reset skips the
   # forward: Drive.init).
-  mx, d = env.drive.model, s.pipeline_state.physics
-  spec = int(mujoco.mjtState.mjSTATE_INTEGRATION) & ~int(mujoco.mjtState.mjSTATE_PLASTIC)  # none in MJX
-  fresh = mjx.set_state(mx, mjx.make_data(mx), mjx.get_state(mx, d, spec), spec)
-  fresh = jax.tree.map(lambda x: jnp.asarray(np.asarray(x)), fresh)   # uncommitted, as d: one program
+  d = s.pipeline_state.physics
+  fresh = jax.tree.map(lambda x: jnp.asarray(np.asarray(x)),   # uncommitted, as d: one program
+                       state_only(env.drive.model, d))
   assert not bool(s.pipeline_state.episode.done)
   assert np.any(np.asarray(d.qfrc_constraint) != 0) and not np.any(np.asarray(fresh.qfrc_constraint))
   compiled = step._cache_size()

@@ -19,6 +19,7 @@ from mjx_env import robots
 from mjx_env import world as world_lib
 from mjx_env.kinematic_drive import limit_twist
 from mjx_env.wheeled_drive import WheeledDrive
+from mjx_state import state_only
 
 DT = 0.01
 NB, NP = 2, 1
@@ -336,9 +337,8 @@ def test_mjx_step_matches_c(sim):
   # the last forward left in the data: on from `out` (in contact) and from its
   # state in fresh data, the same compiled step gives the same bits. The
   # rollouts rely on it (their reset skips the forward: Drive.init).
-  spec = int(mujoco.mjtState.mjSTATE_INTEGRATION) & ~int(mujoco.mjtState.mjSTATE_PLASTIC)  # none in MJX
   mx = drive.model
-  fresh = jax.vmap(lambda d: mjx.set_state(mx, mjx.make_data(mx), mjx.get_state(mx, d, spec), spec))(out_x)
+  fresh = jax.vmap(lambda d: state_only(mx, d))(out_x)
   assert not np.array_equal(fresh.qfrc_constraint, out.qfrc_constraint)
   compiled = step._cache_size()
   jax.tree.map(np.testing.assert_array_equal, jax.device_get(step(mx, fresh)), jax.device_get(step(mx, out_x)))

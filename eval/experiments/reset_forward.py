@@ -13,8 +13,9 @@ that differ and the largest difference are reported.
 
 Prints one row per drive (compile seconds, each the median of --repeats
 compiles that bypass the persistent compile cache; the ratio; outcomes
-equal; the columns not bitwise equal and their largest difference) and writes reset_forward.json (every time, with versions and
-device) and reset_forward.md.
+equal; the columns not bitwise equal and their largest difference) and
+writes reset_forward.json (every time, with versions and device) and
+reset_forward.md.
 """
 from __future__ import annotations
 
