@@ -142,33 +142,36 @@ def test_refuses_to_resume_a_different_sweep(small_sweep):
 
 
 def test_kill_and_resume(tmp_path):
-  """kill -9 at random moments, up to 6 times, then finish: same results as an
-  uninterrupted run, no cell lost or duplicated."""
+  """kill -9 twice, each time inside a run's work (at a random moment of the
+  cell after the one it has just written: its compute or its write), then
+  finish: same results as an uninterrupted run, no cell lost or duplicated.
+  A run spends ~10 s starting (imports, programs read from the cache) and
+  ~0.06 s a cell here, so a kill timed from the launch would land in the
+  start-up; it is timed from the run's last written cell instead."""
   env = dict(os.environ, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")  # cache dir: conftest
   args = ["sweep", "--grid", "r_safe=0.3,0.45,0.6", "--grid", "beta=0,0.4", "--num-episodes", str(N),
           "--seed", "9", "--set", SHORT[0], "--set", SHORT[1], "--max-worlds", str(N), "--no-plots", "--quiet"]
   argv = [sys.executable, "-m", "eval.cli", *args]
   ref = str(tmp_path / "ref")
   assert cli.main(args + ["--out", ref]) == 0   # in this process: compiles and fills the cache
-  t0 = time.perf_counter()
-  subprocess.run(argv + ["--out", str(tmp_path / "ref2")], env=env, check=True, capture_output=True)
-  warm = time.perf_counter() - t0
   out = str(tmp_path / "killed")
   rng = random.Random(0)
-  kills = 0
-  for _ in range(6):
+  done = []
+  for _ in range(2):
+    before = sum(sweep.cell_done(out, i) for i in range(6))
     p = subprocess.Popen(argv + ["--out", out], env=env, stdout=subprocess.DEVNULL,
                          stderr=subprocess.DEVNULL)
-    # A resumed run has fewer cells left, and the load of parallel test
-    # workers varies: kill early enough in the run to land inside it.
-    time.sleep(rng.uniform(0.2, 0.6 * warm))
-    if p.poll() is None:
-      p.send_signal(signal.SIGKILL)
-      kills += 1
+    end = time.monotonic() + 600
+    while sum(sweep.cell_done(out, i) for i in range(6)) == before and p.poll() is None:
+      assert time.monotonic() < end, "no cell written"
+      time.sleep(0.01)
+    time.sleep(rng.uniform(0.0, 0.03))   # within the next cell
+    assert p.poll() is None, "the run ended before the kill"
+    p.send_signal(signal.SIGKILL)
     p.wait()
-    if os.path.exists(os.path.join(out, "sweep.json")):
-      break
-  assert kills >= 3
+    done.append(sum(sweep.cell_done(out, i) for i in range(6)))
+  assert 1 <= done[0] < done[1] < 6   # the resumed run went on; cells were left for the last
+  assert not os.path.exists(os.path.join(out, "sweep.json"))
   subprocess.run(argv + ["--out", out], env=env, check=True, capture_output=True)
   a = results.read_parquet(os.path.join(ref, "sweep.parquet"))
   b = results.read_parquet(os.path.join(out, "sweep.parquet"))
