@@ -115,11 +115,16 @@ class RewardWeights:
   reads it): progress * (goal distance before - after) [m] - contact * (new
   contacts) + success (once, on the step the episode succeeds) - turn_change *
   |w_after - w_before| / w_max (the applied yaw rate's change over the step,
-  a smoothness term); 0 once the episode is over."""
+  a smoothness term) - near * clip(1 - clearance / near_margin, 0, 1) (the
+  footprint's clearance after the step: a penalty that grows as the robot
+  comes within near_margin of an obstacle, full at contact); 0 once the
+  episode is over."""
   progress: float = S(1.0, lo=0.0, hi=1e3, doc="per metre of progress toward the goal")
   contact: float = S(1.0, lo=0.0, hi=1e3, doc="penalty per contact onset")
   success: float = S(5.0, lo=0.0, hi=1e3, doc="bonus on the step the episode succeeds")
   turn_change: float = S(0.0, lo=0.0, hi=1e3, doc="penalty per |delta w| / w_max between control steps")
+  near: float = S(0.0, lo=0.0, hi=1e3, doc="penalty per control step at contact, falling linearly to 0 at near_margin")
+  near_margin: float = S(0.1, lo=1e-3, hi=10.0, doc="clearance [m] below which the near penalty applies")
 
 
 @struct.dataclass
@@ -287,8 +292,8 @@ class NavEnv(brax_base.Env):
 
   def reward(self, sim: SimState, new: SimState) -> jax.Array:
     """For learning, with self.reward_weights (RewardWeights; by default
-    progress toward the goal [m], -1 per contact onset, +5 on reaching it);
-    0 once the episode is over."""
+    progress toward the goal [m], -1 per contact onset, +5 on reaching it;
+    the turn-change and near terms off); 0 once the episode is over."""
     rw = self.reward_weights
     g0 = world_lib.goal_distance(sim.world, self.drive.pose(sim.physics)[:2])
     g1 = world_lib.goal_distance(new.world, self.drive.pose(new.physics)[:2])
@@ -296,9 +301,13 @@ class NavEnv(brax_base.Env):
     onset = (ep.collisions - sim.episode.collisions).astype(jnp.float32)
     succeeded = ((ep.outcome == SUCCESS) & ~sim.episode.done).astype(jnp.float32)
     turn = jnp.abs(new.twist[1] - sim.twist[1]) / self.robot.w_max
+    near = 0.0
+    if not (isinstance(rw.near, (int, float)) and rw.near == 0):   # off: not in the program
+      clear = world_lib.clearance(new.world, self.drive.pose(new.physics)[:2], self.robot.radius, ep.time)
+      near = jnp.clip(1.0 - clear / rw.near_margin, 0.0, 1.0)
     reward = jnp.where(sim.episode.done, 0.0,
                        rw.progress * (g0 - g1) - rw.contact * onset + rw.success * succeeded
-                       - rw.turn_change * turn)
+                       - rw.turn_change * turn - rw.near * near)
     return reward.astype(jnp.float32)
 
   def flat_obs(self, obs: Observation) -> jax.Array:

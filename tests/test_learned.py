@@ -131,23 +131,38 @@ def test_short_run_raises_the_return(trained):
 def test_reward_weights_scale_their_terms(env, states):
   """NavEnv's reward with RewardWeights: progress x2 and a turn-change penalty
   give 2 * (the default reward) - 0.5 * |w after - w before| / w_max on a
-  step with no contact and no success."""
+  step with no contact and no success; the near term takes
+  near * (1 - clearance / near_margin) off where the clearance after the step
+  is inside the margin, and nothing beyond it."""
+  from mjx_env import world as world_lib
   from mjx_env.env import RewardWeights
   other = NavEnv("open", env.scenario_config, env.config, normalize_action=True,
                  reward_weights=RewardWeights(progress=2.0, turn_change=0.5))
+  wide = NavEnv("open", env.scenario_config, env.config, normalize_action=True,
+                reward_weights=RewardWeights(near=0.3, near_margin=10.0))     # every pose is near
+  narrow = NavEnv("open", env.scenario_config, env.config, normalize_action=True,
+                  reward_weights=RewardWeights(near=0.3, near_margin=0.001))   # none is
   s0 = jax.tree.map(lambda x: x[0], states)
 
   @jax.jit
   def both(a):
-    n0, n1 = env.step(s0, a), other.step(s0, a)
-    return n0.reward, n1.reward, n1.pipeline_state.twist, n1.pipeline_state.episode.collisions
-  r0, r1, twist, coll = both(jnp.array([1.0, 1.0]))
+    n0, n1, n2, n3 = env.step(s0, a), other.step(s0, a), wide.step(s0, a), narrow.step(s0, a)
+    ps = n2.pipeline_state
+    clear = world_lib.clearance(ps.world, wide.drive.pose(ps.physics)[:2], wide.robot.radius, ps.episode.time)
+    return (n0.reward, n1.reward, n2.reward, n3.reward, clear, n1.pipeline_state.twist,
+            n1.pipeline_state.episode.collisions)
+  r0, r1, r2, r3, clear, twist, coll = both(jnp.array([1.0, 1.0]))
   assert int(coll) == 0 and float(r0) > 0.0           # drove toward the goal, touched nothing
   turn = abs(float(twist[1]) - float(s0.pipeline_state.twist[1])) / env.robot.w_max
   assert turn > 0.05
   np.testing.assert_allclose(float(r1), 2.0 * float(r0) - 0.5 * turn, rtol=1e-5, atol=1e-7)
+  assert 0.001 < float(clear) < 10.0
+  np.testing.assert_allclose(float(r2), float(r0) - 0.3 * (1.0 - float(clear) / 10.0), rtol=1e-5, atol=1e-7)
+  assert float(r3) == float(r0)
   with pytest.raises(ConfigError, match="reward.contact"):
     NavEnv("open", env.scenario_config, env.config, reward_weights=RewardWeights(contact=-1.0))
+  with pytest.raises(ConfigError, match="reward.near_margin"):
+    NavEnv("open", env.scenario_config, env.config, reward_weights=RewardWeights(near_margin=0.0))
 
 
 def test_flat_obs_equals_the_env_bitwise(env, states, observations):

@@ -30,7 +30,10 @@ The task, exactly as the trainer sees it:
     -reward_contact [1] per contact onset (a new collision),
     +reward_success [5] once, on the step the episode succeeds,
     -reward_turn_change [0] * |w after - w before| / w_max (the applied yaw
-     rate's change over the step: a smoothness term); 0 after the episode ended.
+     rate's change over the step: a smoothness term),
+    -reward_near [0] * clip(1 - clearance / reward_near_margin [0.1 m], 0, 1)
+     (the footprint's clearance after the step: full at contact, 0 beyond the
+     margin); 0 after the episode ended.
   The `reward_scaling` option multiplies it inside the PPO loss only.
 - Episodes: brax's training wrappers (train's wrap_env: VmapWrapper,
   EpisodeWrapper(episode_length), AutoResetWrapper). episode_length defaults to
@@ -111,6 +114,8 @@ class TrainConfig:
   reward_contact: float = _reward_field("contact")
   reward_success: float = _reward_field("success")
   reward_turn_change: float = _reward_field("turn_change")
+  reward_near: float = _reward_field("near")
+  reward_near_margin: float = _reward_field("near_margin")
 
   def check(self, prefix="train."):
     struct.validate(self, prefix)
@@ -363,6 +368,7 @@ def _spec(scenario, scenario_config, env_config, robot, cfg: TrainConfig, episod
       # 0.0 - w, not -w: an off weight is recorded as 0.0, not -0.0
       "reward": {"progress_per_m": cfg.reward_progress, "contact_onset": 0.0 - cfg.reward_contact,
                  "success": cfg.reward_success, "turn_change_per_w_max": 0.0 - cfg.reward_turn_change,
+                 "near_at_contact": 0.0 - cfg.reward_near, "near_margin_m": cfg.reward_near_margin,
                  "source": "NavEnv.step"},
       "training": {"scenario": scenario, "backend": backend, "episode_length": episode_length,
                    "scenario_config": struct.to_dict(scenario_config),
