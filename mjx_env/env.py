@@ -296,14 +296,15 @@ class NavEnv(brax_base.Env):
     the turn-change and near terms off); 0 once the episode is over."""
     rw = self.reward_weights
     g0 = world_lib.goal_distance(sim.world, self.drive.pose(sim.physics)[:2])
-    g1 = world_lib.goal_distance(new.world, self.drive.pose(new.physics)[:2])
+    xy1 = self.drive.pose(new.physics)[:2]
+    g1 = world_lib.goal_distance(new.world, xy1)
     ep = new.episode
     onset = (ep.collisions - sim.episode.collisions).astype(jnp.float32)
     succeeded = ((ep.outcome == SUCCESS) & ~sim.episode.done).astype(jnp.float32)
     turn = jnp.abs(new.twist[1] - sim.twist[1]) / self.robot.w_max
     near = 0.0
     if not (isinstance(rw.near, (int, float)) and rw.near == 0):   # off: not in the program
-      clear = world_lib.clearance(new.world, self.drive.pose(new.physics)[:2], self.robot.radius, ep.time)
+      clear = world_lib.clearance(new.world, xy1, self.robot.radius, ep.time)
       near = jnp.clip(1.0 - clear / rw.near_margin, 0.0, 1.0)
     reward = jnp.where(sim.episode.done, 0.0,
                        rw.progress * (g0 - g1) - rw.contact * onset + rw.success * succeeded
