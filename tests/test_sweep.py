@@ -157,19 +157,23 @@ def test_kill_and_resume(tmp_path):
   out = str(tmp_path / "killed")
   rng = random.Random(0)
   done = []
+
+  def written() -> int:
+    return sum(sweep.cell_done(out, i) for i in range(6))
+
   for _ in range(2):
-    before = sum(sweep.cell_done(out, i) for i in range(6))
+    before = written()
     p = subprocess.Popen(argv + ["--out", out], env=env, stdout=subprocess.DEVNULL,
                          stderr=subprocess.DEVNULL)
     end = time.monotonic() + 600
-    while sum(sweep.cell_done(out, i) for i in range(6)) == before and p.poll() is None:
+    while written() == before and p.poll() is None:
       assert time.monotonic() < end, "no cell written"
       time.sleep(0.01)
     time.sleep(rng.uniform(0.0, 0.03))   # within the next cell
     assert p.poll() is None, "the run ended before the kill"
     p.send_signal(signal.SIGKILL)
     p.wait()
-    done.append(sum(sweep.cell_done(out, i) for i in range(6)))
+    done.append(written())
   assert 1 <= done[0] < done[1] < 6   # the resumed run went on; cells were left for the last
   assert not os.path.exists(os.path.join(out, "sweep.json"))
   subprocess.run(argv + ["--out", out], env=env, check=True, capture_output=True)
