@@ -4,6 +4,7 @@ compile."""
 import argparse
 import json
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -28,6 +29,8 @@ def _args(out, **kw):
           "--quiet", "--seed", str(kw.get("seed", 0))]
   for s in kw.get("sets", SETS):
     argv += ["--set", s]
+  if "rerun" in kw:
+    argv += ["--rerun", kw["rerun"]]
   return ap.parse_args(argv)
 
 
@@ -84,6 +87,31 @@ def test_resume_skips_done_entries_and_refuses_changes(board_dir):
                    ({"sets": SETS[:2] + ["env.time_limit=4"]}, "config of")):
     with pytest.raises(ConfigError, match=what):
       leaderboard.cmd_leaderboard(_args(board_dir, **kw))
+
+
+def test_rerun_replaces_one_controllers_entries(board_dir, tmp_path):
+  """A retrained or re-parametrized controller: refused as changed, then
+  replaced with --rerun, the other controllers' entries kept as they were."""
+  out = tmp_path / "lb"
+  shutil.copytree(board_dir, out)
+  sets = SETS + ["policy.r_safe=0.6"]
+  with pytest.raises(ConfigError, match=r"config of .*reactive.*--rerun reactive"):
+    leaderboard.cmd_leaderboard(_args(out, policies="reactive", sets=sets))
+  with pytest.raises(ConfigError, match="--rerun vfh: not one of"):
+    leaderboard.cmd_leaderboard(_args(out, policies="reactive", sets=sets, rerun="vfh"))
+  kept = {f: os.stat(f).st_mtime_ns for f in (os.path.join(out, "entries", f"{s}__{p}", "summary.json")
+                                               for s in ("open", "clutter") for p in ("state_machine", "reactive"))}
+  assert leaderboard.cmd_leaderboard(_args(out, policies="reactive", sets=sets, rerun="reactive")) == 0
+  man = results.read_json(os.path.join(out, leaderboard.MANIFEST))["entries"]
+  for s in ("open", "clutter"):
+    assert man[f"{s}__reactive"]["config"]["policy"]["r_safe"] == 0.6
+    assert man[f"{s}__state_machine"]["config"]["policy"]["r_safe"] == 0.5
+    assert results.read_json(os.path.join(out, "entries", f"{s}__reactive", "summary.json")
+                             )["config"]["policy"]["r_safe"] == 0.6
+  for f, t in kept.items():
+    assert (os.stat(f).st_mtime_ns == t) == ("state_machine" in f), f
+  # The replaced entries now resume as done under the new config.
+  assert leaderboard.cmd_leaderboard(_args(out, policies="reactive", sets=sets)) == 0
 
 
 def test_resume_a_manifest_that_predates_a_field(board_dir):

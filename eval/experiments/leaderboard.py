@@ -26,7 +26,10 @@ entry is DIR/entries/<scenario>__<policy>/{episodes.parquet, summary.json}
 command again skips done entries; with a different seed, episode count,
 robot, versions or an entry's config it refuses (a config field added to
 batchnav since counts as unchanged at its default). New controllers or
-scenarios may be added to an existing directory. At the end
+scenarios may be added to an existing directory. `--rerun P,Q` replaces the
+entries of the named controllers (a retrained policy, new parameters): their
+summaries are removed before the manifest records the new config, so a run
+killed in between leaves them to be run again, never stale. At the end
 DIR/leaderboard.json and DIR/leaderboard.md are written from the entry files.
 """
 from __future__ import annotations
@@ -147,6 +150,15 @@ def plan(policies_arg: str | None = None, scenarios_arg: str | None = None, robo
               num_episodes=num_episodes, seed=seed, robot=robot, sets=list(sets))
 
 
+def rerun_policies(arg: str | None, pl: Plan) -> tuple[str, ...]:
+  """--rerun's controllers, each one of the plan's."""
+  names = tuple(_names(arg, "rerun") or ())
+  for p in names:
+    if p not in pl.policies:
+      raise ConfigError(f"--rerun {p}: not one of this leaderboard's --policies ({', '.join(pl.policies)})")
+  return names
+
+
 def entry_name(scenario: str, policy: str) -> str:
   """One directory name per entry; a loaded controller's path and module
   separators (docs/your_controller.md, ppo:DIR) become '_'."""
@@ -169,14 +181,18 @@ def manifest(pl: Plan) -> dict:
                       for (s, p), sp in pl.entries.items()}}
 
 
-def check_resume(out: str, pl: Plan) -> None:
+def check_resume(out: str, pl: Plan, rerun=()) -> None:
   """Writes the plan's manifest, or checks it against the one there: seed,
   episode count, robot and versions must agree, and so must the config of
   every entry both name (spec.same_config: a field the manifest predates
-  matches its default); entries new to the directory are added."""
+  matches its default); entries new to the directory are added. The
+  entries of the controllers in `rerun` are not compared: their summaries
+  are removed (the entries are then not done) before the manifest takes
+  their new config."""
   path = os.path.join(out, MANIFEST)
   new = results.jsonable(manifest(pl))
   specs = {entry_name(s, p): sp for (s, p), sp in pl.entries.items()}
+  again = {entry_name(s, p) for s, p in pl.entries if p in set(rerun)}
   if os.path.exists(path):
     old = results.read_json(path)
     for k in ("seed", "num_episodes", "robot", "versions"):
@@ -184,15 +200,19 @@ def check_resume(out: str, pl: Plan) -> None:
         raise ConfigError(f"leaderboard {out}: cannot resume, its {k} differs from this command's "
                           f"(use a new --out, or delete {path} to start over)")
     for name, e in new["entries"].items():
-      if name in old["entries"] and old["entries"][name] != e and not config_lib.same_config(
+      if name in old["entries"] and name not in again and old["entries"][name] != e and not config_lib.same_config(
           old["entries"][name], e, {"config": results.jsonable(config_lib.default_dict(specs[name]))}):
         raise ConfigError(f"leaderboard {out}: cannot resume, the config of {name} differs from "
-                          f"this command's (use a new --out, or delete {path} to start over)")
+                          f"this command's (--rerun {new['entries'][name]['policy']} replaces its "
+                          f"entries; or use a new --out)")
     new = dict(new, entries={**old["entries"], **new["entries"]})
+  for s, p in pl.entries:
+    if p in set(rerun) and entry_done(out, s, p):
+      os.unlink(os.path.join(entry_dir(out, s, p), "summary.json"))
   results.write_json(path, new)
 
 
-def run(pl: Plan, out: str, batch_size: int | None = None, log=None) -> dict | None:
+def run(pl: Plan, out: str, batch_size: int | None = None, log=None, rerun=()) -> dict | None:
   """Runs the entries not done yet, then writes leaderboard.json / .md.
 
   In a multi-process run (eval/pipeline/distributed.py) every process calls
@@ -205,7 +225,7 @@ def run(pl: Plan, out: str, batch_size: int | None = None, log=None) -> dict | N
 
   def done_entries():
     results.prepare_out_dir(out)
-    check_resume(out, pl)
+    check_resume(out, pl, rerun)
     return [entry_done(out, *k) for k in keys]
 
   done = distributed.coordinator_first(done_entries, len(keys))
@@ -390,6 +410,9 @@ def add_leaderboard_parser(sub) -> None:
   p.add_argument("--skip-incompatible", action="store_true",
                  help="skip (and list) a named controller on the scenarios whose checks it fails, "
                       "instead of refusing the command")
+  p.add_argument("--rerun", default=None, metavar="P,Q",
+                 help="comma list of --policies whose entries in --out are replaced (a retrained "
+                      "policy, changed parameters) instead of refused as changed")
   p.add_argument("--out", default="results/leaderboard")
   p.add_argument("--quiet", action="store_true")
   from eval.pipeline import distributed
@@ -399,6 +422,7 @@ def add_leaderboard_parser(sub) -> None:
 def cmd_leaderboard(a) -> int:
   from eval.pipeline import distributed
   pl = plan(a.policies, a.scenarios, a.robot, a.num_episodes, a.seed, a.sets, a.skip_incompatible)
+  rerun = rerun_policies(a.rerun, pl)
   config_lib.check_run_size(a.num_episodes, a.batch_size, flags=True)
   lead = distributed.is_coordinator()   # process 0 writes and prints; the others only compute
   log = None if a.quiet or not lead else (lambda m: print(m, file=sys.stderr))
@@ -406,7 +430,7 @@ def cmd_leaderboard(a) -> int:
     log(f"batchnav leaderboard: {len(pl.entries)} entries ({len(pl.scenarios)} scenarios), "
         f"{a.num_episodes} episodes each, seed {a.seed}" +
         (f"; skipped {len(pl.skipped)}" if pl.skipped else ""))
-  board = run(pl, a.out, a.batch_size, log)
+  board = run(pl, a.out, a.batch_size, log, rerun)
   if not lead:
     return 0
   print(format_table(board))
