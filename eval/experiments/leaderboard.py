@@ -192,7 +192,8 @@ def check_resume(out: str, pl: Plan, rerun=()) -> None:
   path = os.path.join(out, MANIFEST)
   new = results.jsonable(manifest(pl))
   specs = {entry_name(s, p): sp for (s, p), sp in pl.entries.items()}
-  again = {entry_name(s, p) for s, p in pl.entries if p in set(rerun)}
+  again = [k for k in pl.entries if k[1] in rerun]
+  again_names = {entry_name(*k) for k in again}
   if os.path.exists(path):
     old = results.read_json(path)
     for k in ("seed", "num_episodes", "robot", "versions"):
@@ -200,15 +201,15 @@ def check_resume(out: str, pl: Plan, rerun=()) -> None:
         raise ConfigError(f"leaderboard {out}: cannot resume, its {k} differs from this command's "
                           f"(use a new --out, or delete {path} to start over)")
     for name, e in new["entries"].items():
-      if name in old["entries"] and name not in again and old["entries"][name] != e and not config_lib.same_config(
+      if name in old["entries"] and name not in again_names and old["entries"][name] != e and not config_lib.same_config(
           old["entries"][name], e, {"config": results.jsonable(config_lib.default_dict(specs[name]))}):
         raise ConfigError(f"leaderboard {out}: cannot resume, the config of {name} differs from "
                           f"this command's (--rerun {new['entries'][name]['policy']} replaces its "
                           f"entries; or use a new --out)")
     new = dict(new, entries={**old["entries"], **new["entries"]})
-  for s, p in pl.entries:
-    if p in set(rerun) and entry_done(out, s, p):
-      os.unlink(os.path.join(entry_dir(out, s, p), "summary.json"))
+  for k in again:
+    if entry_done(out, *k):
+      os.unlink(os.path.join(entry_dir(out, *k), "summary.json"))
   results.write_json(path, new)
 
 
