@@ -37,7 +37,7 @@ STEPS = 4096
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
   out = str(tmp_path_factory.mktemp("ppo") / "open_tiny")
-  res = ppo.train("open", None, STEPS, out, TASK, seed=0, verbose=False, **TINY)
+  res = ppo.train("open", None, STEPS, out, TASK, seed=0, verbose=False, keep_checkpoints=True, **TINY)
   return res
 
 
@@ -85,6 +85,25 @@ def random_obs(key, robot, n):
       odom=jax.random.normal(k4, (n, 3)), odom_distance=jnp.zeros(n),
       goal=jax.random.normal(k5, (n, 2)) * 3.0, twist=jax.random.normal(k5, (n, 2)) * 0.3,
       time=jnp.zeros(n))
+
+
+def test_every_evaluation_keeps_a_loadable_checkpoint(trained):
+  """--keep-checkpoints: one policy directory per progress row, named by its
+  step; the last is the final policy, the first the untrained one."""
+  from eval import cli
+  assert ppo.options_from_args(cli._parser().parse_args(["train", "--keep-checkpoints"]))["keep_checkpoints"]
+  d, rows = trained["out_dir"], trained["rows"]
+  dirs = [ppo.checkpoint_dir(d, r["step"]) for r in rows]
+  assert sorted(os.listdir(os.path.join(d, "checkpoints"))) == [os.path.basename(c) for c in dirs]
+  final = np.load(os.path.join(d, "params.npz"))
+  for c, r in zip(dirs, rows):
+    spec = json.load(open(os.path.join(c, "policy.json")))
+    assert spec["training"]["steps_done"] == r["step"] and spec["training"]["keep_checkpoints"] is True
+    assert learned.load_ppo(c).spec["training"]["steps_done"] == r["step"]   # loads as a Policy
+  last, first = np.load(os.path.join(dirs[-1], "params.npz")), np.load(os.path.join(dirs[0], "params.npz"))
+  assert sorted(last.files) == sorted(final.files)
+  assert all(np.array_equal(last[k], final[k]) for k in final.files)
+  assert not np.array_equal(first["policy/params/hidden_0/kernel"], final["policy/params/hidden_0/kernel"])
 
 
 def test_training_writes_a_loadable_policy_directory(trained):

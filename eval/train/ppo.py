@@ -7,6 +7,11 @@ and writes a saved policy (policy.json + params.npz, read by
 curve (progress.csv, progress.json, learning_curve.png) into `out_dir`. The
 policy is saved after every evaluation too (policy.json's training.finished
 false until the final save), so a run stopped early keeps a loadable policy.
+With keep_checkpoints (`--keep-checkpoints`) each of those policies is also
+kept, in checkpoints/step_N (N zero-padded to 10 digits, the step of its row
+in progress.csv; the last is the final policy), so a checkpoint can be chosen
+on worlds of its own (`batchnav eval --policy ppo:OUT/checkpoints/step_N`)
+instead of taking the last.
 
 The task, exactly as the trainer sees it:
 
@@ -109,6 +114,8 @@ class TrainConfig:
   value_hidden: str = S("64,64", doc="value MLP hidden layer sizes, comma list")
   activation: str = S("swish", choices=learned.ACTIVATIONS, doc="hidden activation (flax.linen)")
   obs_bins: int = S(36, lo=1, hi=100000, doc="lidar bins of the observation (must divide num_rays)")
+  keep_checkpoints: bool = S(False, doc="also keep the policy of every evaluation, each a loadable "
+                                        "policy directory checkpoints/step_N (N = progress.csv's step)")
   # NavEnv's RewardWeights as train.reward_* fields: defaults, bounds and docs from there
   reward_progress: float = _reward_field("progress")
   reward_contact: float = _reward_field("contact")
@@ -327,9 +334,15 @@ def plot_curve(rows: list[dict], path: str, title: str) -> None:
 
 
 # ---- saving -----------------------------------------------------------------
+def checkpoint_dir(out_dir: str, step: int) -> str:
+  """Where keep_checkpoints puts the policy of the evaluation at `step`."""
+  return os.path.join(out_dir, "checkpoints", f"step_{int(step):010d}")
+
+
 def save_policy(out_dir: str, params, spec: dict, normalize_observations: bool) -> None:
   """params.npz (normalizer mean / std, policy and value weights by path) and
   policy.json (written last: a directory with policy.json is complete)."""
+  os.makedirs(out_dir, exist_ok=True)
   norm, pol, val = params
   mean, std = np.asarray(norm.mean, np.float32), np.asarray(norm.std, np.float32)
   if not normalize_observations:  # brax updates the statistics but does not apply them
@@ -430,6 +443,8 @@ def train(scenario: str = "clutter", robot: str | None = None, num_timesteps: in
     spec["training"].update({"steps_done": int(step), "finished": False,
                              "wall_s": time.perf_counter() - t0})
     save_policy(out_dir, params, spec, cfg.normalize_observations)
+    if cfg.keep_checkpoints:
+      save_policy(checkpoint_dir(out_dir, step), params, spec, cfg.normalize_observations)
 
   make_policy, params, _ = ppo_train.train(
       environment=outcome_metrics_env(env), num_timesteps=cfg.num_timesteps,
@@ -484,6 +499,8 @@ def add_train_parser(subparsers) -> Any:
   p.add_argument("--entropy-cost", type=float, default=None)
   p.add_argument("--discounting", type=float, default=None)
   p.add_argument("--obs-bins", type=int, default=None)
+  p.add_argument("--keep-checkpoints", action="store_true",
+                 help="also keep the policy of every evaluation in OUT/checkpoints/step_N")
   for f in dataclasses.fields(RewardWeights):
     p.add_argument("--reward-" + f.name.replace("_", "-"), type=float, default=None,
                    help=f"reward weight: {f.metadata['doc']} (default {f.default:g})")
@@ -508,6 +525,8 @@ def options_from_args(a) -> dict:
     opts.setdefault("value_hidden", opts["policy_hidden"])
   if a.value_hidden is not None:
     opts["value_hidden"] = ",".join(map(str, parse_hidden(a.value_hidden, "--value-hidden")))
+  if getattr(a, "keep_checkpoints", False):
+    opts["keep_checkpoints"] = True
   return opts
 
 
@@ -523,5 +542,5 @@ def cmd_train(a) -> int:
   return 0
 
 
-__all__ = ["TrainConfig", "add_train_parser", "cmd_train", "make_config", "parse_hidden",
+__all__ = ["TrainConfig", "add_train_parser", "checkpoint_dir", "cmd_train", "make_config", "parse_hidden",
            "resolve_env", "train"]
