@@ -499,7 +499,7 @@ def add_train_parser(subparsers) -> Any:
   p.add_argument("--entropy-cost", type=float, default=None)
   p.add_argument("--discounting", type=float, default=None)
   p.add_argument("--obs-bins", type=int, default=None)
-  p.add_argument("--keep-checkpoints", action="store_true",
+  p.add_argument("--keep-checkpoints", action="store_true", default=None,
                  help="also keep the policy of every evaluation in OUT/checkpoints/step_N")
   for f in dataclasses.fields(RewardWeights):
     p.add_argument("--reward-" + f.name.replace("_", "-"), type=float, default=None,
@@ -510,7 +510,7 @@ def add_train_parser(subparsers) -> Any:
 
 _OPTIONS = ("num_envs", "episode_length", "learning_rate", "batch_size", "num_minibatches",
             "unroll_length", "num_evals", "num_eval_envs", "num_resets_per_eval", "entropy_cost",
-            "discounting", "obs_bins", *("reward_" + n for n in struct.field_names(RewardWeights)))
+            "discounting", "obs_bins", "keep_checkpoints", *("reward_" + n for n in struct.field_names(RewardWeights)))
 
 
 def options_from_args(a) -> dict:
@@ -525,8 +525,6 @@ def options_from_args(a) -> dict:
     opts.setdefault("value_hidden", opts["policy_hidden"])
   if a.value_hidden is not None:
     opts["value_hidden"] = ",".join(map(str, parse_hidden(a.value_hidden, "--value-hidden")))
-  if getattr(a, "keep_checkpoints", False):
-    opts["keep_checkpoints"] = True
   return opts
 
 
