@@ -3,7 +3,7 @@
   python -m eval.experiments NAME --num-episodes N [--seed S] [--out docs/results]
 
 NAME is one of memory_effect, rosbot_controllers, control_period
-(outcome_tables.py), backend_agreement, drives, physics_settings. Each writes
+(outcome_tables.py), backend_agreement, contacts, drives, physics_settings. Each writes
 NAME.json (every number, with versions and device) and NAME.md (the table).
 """
 from __future__ import annotations
@@ -14,10 +14,10 @@ import sys
 
 import jax
 
-from eval.experiments import backend_agreement, drives, outcome_tables, physics_settings
+from eval.experiments import backend_agreement, contacts, drives, outcome_tables, physics_settings
 
-RUNNERS = {"backend_agreement": backend_agreement.backend_agreement, "drives": drives.drives,
-           "physics_settings": physics_settings.physics_settings}
+RUNNERS = {"backend_agreement": backend_agreement.backend_agreement, "contacts": contacts.contacts,
+           "drives": drives.drives, "physics_settings": physics_settings.physics_settings}
 
 
 def parser() -> argparse.ArgumentParser:
