@@ -43,17 +43,68 @@ def batch_bucket(n: int) -> int:
   return -(-n >> k) << k
 
 
-def default_batch_size(n: int) -> int:
-  """Worlds per compiled batch when none is asked for: all n episodes at
-  once where the accelerator's memory holds them (MEMORY_FRACTION of it at
-  BYTES_PER_WORLD each), else as many as fit; DEFAULT_BATCH on CPU. Rounded
-  up to `batch_bucket` where that stays within the cap."""
+def batch_bucket_floor(n: int) -> int:
+  """The largest `batch_bucket` value not above n (at least 8)."""
+  n = max(int(n), 8)
+  k = max(n.bit_length() - 4, 0)
+  return (n >> k) << k
+
+
+def device_memory_limit() -> int | None:
+  """Bytes one accelerator device may allocate; None on CPU or when unknown."""
   dev = jax.local_devices()[0]
+  if dev.platform == "cpu":
+    return None
   try:
-    limit = (dev.memory_stats() or {}).get("bytes_limit")
+    return (dev.memory_stats() or {}).get("bytes_limit")
   except Exception:
-    limit = None
-  if dev.platform == "cpu" or not limit:
+    return None
+
+
+def program_bytes(compiled) -> int | None:
+  """Device memory a compiled program needs per device, from XLA's own
+  analysis of it: temporaries, arguments and outputs (less what outputs
+  alias). None where the backend does not report it."""
+  try:
+    m = compiled.memory_analysis()
+  except Exception:
+    return None
+  if m is None:
+    return None
+  return int(m.temp_size_in_bytes + m.argument_size_in_bytes + m.output_size_in_bytes
+             - getattr(m, "alias_size_in_bytes", 0))
+
+
+def fit_batch(compile_at, bs: int, limit: int, ndev: int = 1, tries: int = 4):
+  """The batch a default-sized run uses on an accelerator: the program
+  compiled at `bs` worlds (`compile_at(bs)`), and while XLA's analysis of it
+  asks for more than MEMORY_FRACTION of one device's `limit`, compiled again
+  at a proportionally smaller batch (a bucket, whole worlds per device,
+  at least 8 per device). BYTES_PER_WORLD is a clutter figure: a scenario
+  and controller of larger intermediates (BARN's 365 cylinders and dwa's
+  arcs) need far more per world. Returns (batch, compiled program)."""
+  budget = limit * MEMORY_FRACTION
+  compiled = compile_at(bs)
+  for _ in range(tries):
+    need = program_bytes(compiled)
+    if need is None or need <= budget or bs <= 8 * ndev:
+      break
+    new = batch_bucket_floor(max(int(bs * budget / need) // ndev, 8)) * ndev
+    if new >= bs:
+      break
+    bs = new
+    compiled = compile_at(bs)
+  return bs, compiled
+
+
+def default_batch_size(n: int) -> int:
+  """Worlds per compiled batch when none is asked for, a first guess: all n
+  episodes at once where the accelerator's memory holds them (MEMORY_FRACTION
+  of it at BYTES_PER_WORLD each), else as many as fit; DEFAULT_BATCH on CPU.
+  Rounded up to `batch_bucket` where that stays within the cap. On an
+  accelerator run_episodes then measures the compiled program (fit_batch)."""
+  limit = device_memory_limit()
+  if not limit:
     cap = DEFAULT_BATCH
   else:
     cap = max(1, int(limit * MEMORY_FRACTION / BYTES_PER_WORLD) * jax.device_count())  # every process's devices
@@ -116,23 +167,36 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   bs = int(min(n, batch_size)) if batch_size else default_batch_size(n)
   ndev = jax.device_count()           # of every process in a multi-process run
   bs = -(-bs // ndev) * ndev          # whole worlds per device; the padding is dropped
+
+  def padded(idx, size):
+    return np.concatenate([idx, idx[-1] + 1 + np.arange(size - len(idx))]) if len(idx) < size else idx
+
+  def inputs(idx, size):
+    pad = padded(idx, size)
+    keys = envs.shard_worlds(rollout.episode_keys(seed, pad))
+    eps = envs.shard_worlds(jnp.asarray(pad, jnp.int32))
+    worlds, plans = prelude(keys, eps, spec.scenario_config)
+    return (spec.params, keys, spec.scenario_config, spec.env_config, worlds, eps, plans)
+
+  t0 = time.perf_counter()
+  limit = None if batch_size else device_memory_limit()
+  if limit:   # the default batch, measured against the device's memory before it runs
+    bs, program = fit_batch(lambda size: run.lower(*inputs(episodes[:size], size)).compile(), bs, limit, ndev)
+  else:
+    program = run
   num_batches = -(-n // bs)
   out: dict[str, list] = {}
   t_compile = None
-  t0 = time.perf_counter()
   bar = None
   if progress and distributed.is_coordinator():
     from tqdm import tqdm
     bar = tqdm(total=n, unit="ep", file=sys.stderr, desc="episodes", leave=False)
   for b in range(num_batches):
     idx = episodes[b * bs:(b + 1) * bs]
-    pad = np.concatenate([idx, idx[-1] + 1 + np.arange(bs - len(idx))]) if len(idx) < bs else idx
-    keys = envs.shard_worlds(rollout.episode_keys(seed, pad))
-    eps = envs.shard_worlds(jnp.asarray(pad, jnp.int32))
-    tb = time.perf_counter()
-    worlds, plans = prelude(keys, eps, spec.scenario_config)
-    rec = jax.block_until_ready(run(spec.params, keys, spec.scenario_config, spec.env_config,
-                                    worlds, eps, plans))
+    tb = t0 if b == 0 else time.perf_counter()
+    args = inputs(idx, bs)
+    keys, worlds, eps = args[1], args[4], args[5]
+    rec = jax.block_until_ready(program(*args))
     rec = distributed.gather(rec).columns()   # every process's rows, on every process
     if t_compile is None:
       t_compile = time.perf_counter() - tb

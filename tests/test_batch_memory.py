@@ -1,0 +1,94 @@
+"""The default batch on an accelerator is checked against the device's
+memory with XLA's analysis of the compiled program, and shrunk where it
+would not fit (eval/pipeline/evaluation.py fit_batch): a 30,000-episode BARN
+run with dwa needs hundreds of times the clutter figure per world."""
+import types
+
+import numpy as np
+import pytest
+
+from eval.pipeline import evaluation
+from eval.pipeline import spec as config_lib
+
+
+class _Fake:
+  def __init__(self, n, per_world):
+    self.n, self.per_world = n, per_world
+
+  def memory_analysis(self):
+    return types.SimpleNamespace(temp_size_in_bytes=self.n * self.per_world, argument_size_in_bytes=0,
+                                 output_size_in_bytes=0, alias_size_in_bytes=0)
+
+
+def _fit(bs, per_world, limit, ndev=1):
+  sizes = []
+
+  def compile_at(n):
+    sizes.append(n)
+    return _Fake(n, per_world)
+  got, prog = evaluation.fit_batch(compile_at, bs, limit, ndev)
+  return got, prog, sizes
+
+
+def test_a_batch_that_fits_is_compiled_once():
+  got, prog, sizes = _fit(1024, 1000, limit=10_000_000)
+  assert got == 1024 and sizes == [1024] and prog.n == 1024
+
+
+def test_a_batch_too_large_shrinks_to_a_bucket_that_fits():
+  got, prog, sizes = _fit(30_000, 39_000_000, limit=140 * 2**30)
+  budget = 140 * 2**30 * evaluation.MEMORY_FRACTION
+  assert got * 39_000_000 <= budget < 2 * got * 39_000_000      # fits, and not needlessly small
+  assert got == evaluation.batch_bucket_floor(got) and prog.n == got and sizes == [30_000, got]
+
+
+def test_whole_worlds_per_device_and_a_floor_of_eight():
+  got, _, _ = _fit(4096, 10**9, limit=10**9, ndev=4)
+  assert got == 32            # 8 per device, though even that does not fit
+  got, _, _ = _fit(4096, 1000, limit=4 * 1000 * 100, ndev=4)
+  assert got % 4 == 0 and got * 1000 <= 4 * 1000 * 100 * evaluation.MEMORY_FRACTION
+
+
+def test_no_analysis_keeps_the_batch():
+  class NoAnalysis:
+    def memory_analysis(self):
+      return None
+  assert evaluation.fit_batch(lambda n: NoAnalysis(), 512, 1)[0] == 512
+
+
+@pytest.mark.parametrize("n", [8, 9, 15, 16, 17, 100, 1000, 30_000])
+def test_bucket_floor_is_a_bucket_not_above_n(n):
+  f = evaluation.batch_bucket_floor(n)
+  assert f <= max(n, 8) and evaluation.batch_bucket(f) == f and evaluation.batch_bucket(f + 1) > f
+
+
+def test_fitted_run_has_the_records_of_the_default_batch(monkeypatch):
+  """A device whose memory holds fewer worlds than the default batch: the
+  run uses a smaller batch, measured from the compiled program, and every
+  episode's record is the one the default batch gives."""
+  spec = config_lib.resolve("clutter", "state_machine", None, {"env.backend": "planar", "env.time_limit": "5"})
+  eps = np.arange(24)
+  ref, t_ref = evaluation.run_episodes(spec, eps, 0, batch_size=24, solvable=False)
+  seen = {}
+  real = evaluation.program_bytes
+
+  def measured(c):
+    seen.setdefault("bytes", []).append(real(c))
+    return seen["bytes"][-1]
+  monkeypatch.setattr(evaluation, "program_bytes", measured)
+  monkeypatch.setattr(evaluation, "device_memory_limit", lambda: 10**12)   # fits: no change
+  rec, t = evaluation.run_episodes(spec, eps, 0, solvable=False)
+  assert t["batch_size"] == 24 and len(seen["bytes"]) == 1
+  per_world = seen["bytes"][0] / 24
+  limit = int(per_world * 12 / evaluation.MEMORY_FRACTION)            # room for about 12 worlds
+  monkeypatch.setattr(evaluation, "device_memory_limit", lambda: limit)
+  rec, t = evaluation.run_episodes(spec, eps, 0, solvable=False)
+  assert 8 <= t["batch_size"] < 24 and t["num_batches"] == -(-24 // t["batch_size"])
+  assert seen["bytes"][-1] <= limit * evaluation.MEMORY_FRACTION
+  np.testing.assert_array_equal(rec["outcome"], ref["outcome"])
+  # Bitwise: the program fitted is the one an explicit --batch-size of that size runs. (Against the
+  # 24-world batch, this suite's XLA:CPU loop emitters may round a float column differently at
+  # another batch size; XLA's default emitters, the CLI's, do not.)
+  same, _ = evaluation.run_episodes(spec, eps, 0, batch_size=t["batch_size"], solvable=False)
+  for k in same:
+    np.testing.assert_array_equal(rec[k], same[k], err_msg=k)
