@@ -92,3 +92,17 @@ def test_fitted_run_has_the_records_of_the_default_batch(monkeypatch):
   same, _ = evaluation.run_episodes(spec, eps, 0, batch_size=t["batch_size"], solvable=False)
   for k in same:
     np.testing.assert_array_equal(rec[k], same[k], err_msg=k)
+
+
+def test_a_batch_size_the_device_cannot_hold_is_one_line(monkeypatch, capsys, tmp_path):
+  """An explicit --batch-size is kept as given, but one whose compiled
+  program needs more than the device has fails in one line naming it, not
+  in the allocator."""
+  from eval import cli
+  monkeypatch.setattr(evaluation, "device_memory_limit", lambda: 100_000)
+  rc = cli.main(["eval", "--scenario", "clutter", "--num-episodes", "8", "--batch-size", "8", "--no-plots",
+                 "--set", "env.backend=planar", "--set", "env.time_limit=5", "--quiet", "--out", str(tmp_path / "o")])
+  err = capsys.readouterr().err.strip().splitlines()
+  assert rc == 2 and len(err) == 1
+  assert err[0].startswith("batchnav: error: --batch-size=8: its program needs") and "GiB per device" in err[0]
+  assert not (tmp_path / "o" / "summary.json").exists()

@@ -179,9 +179,18 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     return (spec.params, keys, spec.scenario_config, spec.env_config, worlds, eps, plans)
 
   t0 = time.perf_counter()
-  limit = None if batch_size else device_memory_limit()
-  if limit:   # the default batch, measured against the device's memory before it runs
-    bs, program = fit_batch(lambda size: run.lower(*inputs(episodes[:size], size)).compile(), bs, limit, ndev)
+  limit = device_memory_limit()
+  compile_at = lambda size: run.lower(*inputs(episodes[:size], size)).compile()   # noqa: E731
+  if limit and not batch_size:   # the default batch, measured against the device's memory before it runs
+    bs, program = fit_batch(compile_at, bs, limit, ndev)
+  elif limit:                    # the user's batch: one line instead of the allocator's failure
+    program = compile_at(bs)
+    need = program_bytes(program)
+    if need and need > limit:
+      fit = batch_bucket_floor(max(int(bs * limit * MEMORY_FRACTION / need) // ndev, 8)) * ndev
+      raise config_lib.ConfigError(
+          f"--batch-size={batch_size}: its program needs {need / 2**30:.1f} GiB per device and the device "
+          f"has {limit / 2**30:.1f} GiB; about {fit} worlds fit, or leave --batch-size out to have it chosen")
   else:
     program = run
   num_batches = -(-n // bs)
