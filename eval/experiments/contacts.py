@@ -27,6 +27,7 @@ from eval.experiments import table_writer
 from eval.output import results
 from eval.pipeline import envs, evaluation, rollout
 from eval.pipeline import spec as config_lib
+from mjx_env import geometry, sensors
 from mjx_env import world as world_lib
 from mjx_env.outcomes import COLLISION
 
@@ -35,36 +36,39 @@ SETS = {"scenario.goal_line": "false", "env.backend": "planar"}
 SECTORS = (("front", 0.0, 45.0), ("side", 45.0, 135.0), ("rear", 135.0, 180.1))   # |bearing| [deg]
 
 
+def _bearing(point, origin, heading) -> tuple[float, float]:
+  """Distance [m] and bearing [rad] of a world point in the frame at origin, heading."""
+  x, y = np.asarray(geometry.to_local(jnp.asarray(point, jnp.float32), jnp.asarray(origin, jnp.float32),
+                                      jnp.float32(heading)))[0]
+  return math.hypot(x, y), math.atan2(y, x)
+
+
 def contact(world, pose, t: float) -> tuple[np.ndarray, float]:
   """The nearest obstacle surface point to a robot at pose (x, y, yaw) at
   time t, and its bearing from the robot's centre in the robot frame [deg]
   (0 ahead, 90 left)."""
   xy = jnp.asarray(pose[:2], jnp.float32)
   dist, g = jax.value_and_grad(lambda p: world_lib.clearance(world, p, 0.0, jnp.float32(t)))(xy)
-  u = np.asarray(g / jnp.maximum(jnp.linalg.norm(g), 1e-9))
-  cp = np.asarray(pose[:2], np.float64) - u * float(dist)
-  c, s = math.cos(pose[2]), math.sin(pose[2])
-  d = cp - np.asarray(pose[:2], np.float64)
-  return cp, math.degrees(math.atan2(-s * d[0] + c * d[1], c * d[0] + s * d[1]))
+  cp = np.asarray(xy - g / jnp.maximum(jnp.linalg.norm(g), 1e-9) * dist)
+  return cp, math.degrees(_bearing(cp, pose[:2], pose[2])[1])
 
 
 def lidar_view(pose, point, mount) -> tuple[float, float]:
   """Distance [m] and bearing [rad, lidar frame] of a world point from a
   lidar mounted at `mount` (x, y in the robot frame) on a robot at pose."""
-  c, s = math.cos(pose[2]), math.sin(pose[2])
-  lx, ly = pose[0] + c * mount[0] - s * mount[1], pose[1] + s * mount[0] + c * mount[1]
-  dx, dy = point[0] - lx, point[1] - ly
-  return math.hypot(dx, dy), math.atan2(-s * dx + c * dy, c * dx + s * dy)
+  origin, heading = sensors.mount_pose(jnp.asarray(pose, jnp.float32), mount[:2])
+  return _bearing(point, origin, heading)
 
 
-def analyse(policy: str, n: int, seed: int, batch_size: int | None) -> dict:
+def analyse(policy: str, n: int, seed: int, batch_size: int | None) -> tuple[dict, object]:
+  """The collision episodes of `policy` and the robot they ran."""
   spec = config_lib.resolve("clutter", policy, None, SETS)
   env = envs.env_for(spec)
   recs, _ = evaluation.run_episodes(spec, np.arange(n), seed, batch_size, solvable=False)
   eps = np.flatnonzero(recs["outcome"] == COLLISION)
   out = {"policy": policy, "num_episodes": n, "collisions": int(len(eps)), "episodes": []}
   if len(eps) == 0:
-    return out
+    return out, env.robot
   tr = rollout.trajectories(env, policies.get(policy), spec.params, rollout.episode_keys(seed, eps), eps)
   robot, dt = env.robot, env.config.control_period
   lid = robot.lidar
@@ -78,7 +82,7 @@ def analyse(policy: str, n: int, seed: int, batch_size: int | None) -> dict:
     cp, bearing = contact(w, pose[j, k], k * dt)
     # What the lidar saw of that point on the step before contact.
     lid_dist, lid_bearing = lidar_view(pose[j, k - 1], cp, lid.mount)
-    near = np.abs((angles - lid_bearing + math.pi) % (2 * math.pi) - math.pi) <= math.radians(10.0)
+    near = np.abs(np.asarray(geometry.wrap_angle(angles - lid_bearing))) <= math.radians(10.0)
     seen = ranges[j, k - 1][near]
     seen = float(np.min(seen)) if np.isfinite(seen).any() else float("inf")
     out["episodes"].append({
@@ -87,7 +91,7 @@ def analyse(policy: str, n: int, seed: int, batch_size: int | None) -> dict:
         "v_before": float(twist[j, k - 1, 0]), "w_before": float(twist[j, k - 1, 1]),
         "lidar_distance_m": lid_dist, "blind": bool(lid_dist < lid.range_min),
         "nearest_return_within_10deg_m": seen})
-  return out
+  return out, robot
 
 
 def _summary(r: dict, robot) -> list:
@@ -113,9 +117,8 @@ def contacts(n: int, seed: int, out: str, batch_size: int | None) -> str:
            *table_writer.header("controller", "first contact", "collisions", "share",
                                 "v at contact / v_max", "|w| at contact / w_max",
                                 "contact point inside range_min", "median nearest return near it [m]")]
-  robot = envs.env_for(config_lib.resolve("clutter", "vfh", None, SETS)).robot
   for pol in POLICIES:
-    r = analyse(pol, n, seed, batch_size)
+    r, robot = analyse(pol, n, seed, batch_size)
     report["policies"][pol] = r
     for row in _summary(r, robot):
       lines.append(table_writer.row(*row))

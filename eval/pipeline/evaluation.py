@@ -75,6 +75,12 @@ def program_bytes(compiled) -> int | None:
              - getattr(m, "alias_size_in_bytes", 0))
 
 
+def scaled_batch(bs: int, need: int, budget: float, ndev: int = 1) -> int:
+  """The batch that a program needing `need` bytes at `bs` worlds scales to
+  within `budget`: a bucket of whole worlds per device, at least 8 each."""
+  return batch_bucket_floor(max(int(bs * budget / need) // ndev, 8)) * ndev
+
+
 def fit_batch(compile_at, bs: int, limit: int, ndev: int = 1, tries: int = 4):
   """The batch a default-sized run uses on an accelerator: the program
   compiled at `bs` worlds (`compile_at(bs)`), and while XLA's analysis of it
@@ -89,7 +95,7 @@ def fit_batch(compile_at, bs: int, limit: int, ndev: int = 1, tries: int = 4):
     need = program_bytes(compiled)
     if need is None or need <= budget or bs <= 8 * ndev:
       break
-    new = batch_bucket_floor(max(int(bs * budget / need) // ndev, 8)) * ndev
+    new = scaled_batch(bs, need, budget, ndev)
     if new >= bs:
       break
     bs = new
@@ -187,7 +193,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     program = compile_at(bs)
     need = program_bytes(program)
     if need and need > limit:
-      fit = batch_bucket_floor(max(int(bs * limit * MEMORY_FRACTION / need) // ndev, 8)) * ndev
+      fit = scaled_batch(bs, need, limit * MEMORY_FRACTION, ndev)
       raise config_lib.ConfigError(
           f"--batch-size={batch_size}: its program needs {need / 2**30:.1f} GiB per device and the device "
           f"has {limit / 2**30:.1f} GiB; about {fit} worlds fit, or leave --batch-size out to have it chosen")
