@@ -52,7 +52,11 @@ def _grid(world: World, radius: float, nx: int, ny: int, cell: float):
   ys = (jnp.arange(ny) - (ny - 1) / 2) * cell
   pts = jnp.stack(jnp.meshgrid(xs, ys, indexing="ij"), -1)          # (nx, ny, 2)
   flat = pts.reshape(-1, 2)
-  clear = jax.vmap(lambda p: world_lib.clearance(world, p, radius))(flat).reshape(nx, ny)
+  # one row of cells at a time: vmapped over every cell at once, the cell x
+  # obstacle distances are materialized (BARN's 26k cells x 365 pillars,
+  # 39 MB a world), which a batch of thousands of worlds cannot hold
+  row = jax.vmap(lambda p: world_lib.clearance(world, p, radius))
+  clear = jax.lax.map(row, pts)
   free = clear > 0.0
   goal = jax.vmap(lambda p: world_lib.goal_reached(world, p))(flat).reshape(nx, ny)
   return pts, free, goal

@@ -106,3 +106,23 @@ def test_a_batch_size_the_device_cannot_hold_is_one_line(monkeypatch, capsys, tm
   assert rc == 2 and len(err) == 1
   assert err[0].startswith("batchnav: error: --batch-size=8: its program needs") and "GiB per device" in err[0]
   assert not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_barn_shortest_path_needs_little_memory_per_world():
+  """The solvability columns (the grid shortest path of every world) run
+  outside the fitted rollout, at its batch: their program must not need
+  more per world than the rollout does. Vmapped over every cell at once,
+  BARN's 26k cells x 365 pillars needed 39.5 MB a world, and 30,000 worlds
+  asked an H200 for 1.06 TiB."""
+  import jax.numpy as jnp
+
+  from eval.pipeline import envs, rollout
+  spec = config_lib.resolve("barn", "dwa", None, ["env.backend=planar", "scenario.worlds=all"])
+  env = envs.env_for(spec)
+  idx = np.arange(8)
+  worlds = envs.worlds_of(env, rollout.episode_keys(0, idx), idx)
+  _, of_worlds = envs.solver(env)
+  per_world = evaluation.program_bytes(of_worlds.lower(worlds, spec.scenario_config).compile()) / 8
+  assert per_world < 4e6, f"{per_world / 1e6:.1f} MB per world"
+  ok, length = of_worlds(worlds, spec.scenario_config)
+  assert np.all(np.asarray(ok)) and np.all((np.asarray(length) > 8.0) & (np.asarray(length) < 15.0))
