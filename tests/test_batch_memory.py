@@ -1,7 +1,8 @@
 """The default batch on an accelerator is checked against the device's
-memory with XLA's analysis of the compiled program, and shrunk where it
-would not fit (eval/pipeline/evaluation.py fit_batch): a 30,000-episode BARN
-run with dwa needs hundreds of times the clutter figure per world."""
+memory with XLA's analysis of the compiled programs (the rollout and the
+shortest-path columns), and shrunk where they would not fit
+(eval/pipeline/evaluation.py fit_batch): a BARN world needs ten times the
+clutter figure."""
 import types
 
 import numpy as np
@@ -92,6 +93,31 @@ def test_fitted_run_has_the_records_of_the_default_batch(monkeypatch):
   same, _ = evaluation.run_episodes(spec, eps, 0, batch_size=t["batch_size"], solvable=False)
   for k in same:
     np.testing.assert_array_equal(rec[k], same[k], err_msg=k)
+
+
+def test_the_fitted_batch_holds_the_solvability_program_too(monkeypatch):
+  """The shortest-path columns run at the rollout's batch after it: where
+  their program needs more per world than the rollout, it is the one the
+  batch is fitted to."""
+  spec = config_lib.resolve("clutter", "state_machine", None, {"env.backend": "planar", "env.time_limit": "5"})
+  eps = np.arange(24)
+  seen = []
+  real = evaluation.program_bytes
+
+  def measured(c):
+    seen.append(real(c))
+    return seen[-1]
+  monkeypatch.setattr(evaluation, "program_bytes", measured)
+  monkeypatch.setattr(evaluation, "device_memory_limit", lambda: 10**12)
+  ref, t = evaluation.run_episodes(spec, eps, 0)
+  rollout_bytes, solver_bytes = seen
+  assert t["batch_size"] == 24 and solver_bytes > rollout_bytes        # clutter's grid outweighs its rollout
+  limit = int((rollout_bytes + solver_bytes) / 2 / evaluation.MEMORY_FRACTION)   # the rollout fits, the grid not
+  monkeypatch.setattr(evaluation, "device_memory_limit", lambda: limit)
+  rec, t = evaluation.run_episodes(spec, eps, 0)
+  assert t["batch_size"] < 24 and max(seen[-2:]) <= limit * evaluation.MEMORY_FRACTION
+  for k in ("outcome", "solvable", "shortest_path_m"):
+    np.testing.assert_array_equal(rec[k], ref[k], err_msg=k)
 
 
 def test_a_batch_size_the_device_cannot_hold_is_one_line(monkeypatch, capsys, tmp_path):

@@ -87,18 +87,24 @@ def solver(env: NavEnv, length: float | None = None, width: float | None = None,
   return jax.jit(jax.vmap(of_keys, in_axes=(0, 0, None))), jax.jit(jax.vmap(one, in_axes=(0, None)))
 
 
+def solver_for(env: NavEnv, scenario_config):
+  """`solver`'s pair for env's worlds: the scenario's own planner, the
+  centred arena's grid, or None where there is neither."""
+  if env.info.shortest_path is not None:
+    return solver(env)
+  extent = arena_extent(scenario_config)
+  return None if extent is None else solver(env, *extent)
+
+
 def solvability_columns(env: NavEnv, keys: jax.Array, scenario_config, episodes,
                         worlds=None) -> dict | None:
   """{solvable, shortest_path_m} of the keys' worlds (or of `worlds`, the
   same worlds already generated: `prelude`'s), or None where the scenario
   has neither a centred arena nor a planner of its own."""
-  if env.info.shortest_path is not None:
-    of_keys, of_worlds = solver(env)
-  else:
-    extent = arena_extent(scenario_config)
-    if extent is None:
-      return None
-    of_keys, of_worlds = solver(env, *extent)
+  fns = solver_for(env, scenario_config)
+  if fns is None:
+    return None
+  of_keys, of_worlds = fns
   if worlds is not None:
     ok, shortest = of_worlds(worlds, scenario_config)
   else:

@@ -81,18 +81,21 @@ def scaled_batch(bs: int, need: int, budget: float, ndev: int = 1) -> int:
   return batch_bucket_floor(max(int(bs * budget / need) // ndev, 8)) * ndev
 
 
-def fit_batch(compile_at, bs: int, limit: int, ndev: int = 1, tries: int = 4):
+def fit_batch(compile_at, bs: int, limit: int, ndev: int = 1, tries: int = 4,
+              measure=None):
   """The batch a default-sized run uses on an accelerator: the program
   compiled at `bs` worlds (`compile_at(bs)`), and while XLA's analysis of it
-  asks for more than MEMORY_FRACTION of one device's `limit`, compiled again
-  at a proportionally smaller batch (a bucket, whole worlds per device,
-  at least 8 per device). BYTES_PER_WORLD is a clutter figure: a scenario
-  and controller of larger intermediates (BARN's 365 cylinders and dwa's
-  arcs) need far more per world. Returns (batch, compiled program)."""
+  (`measure(compiled)`, default program_bytes) asks for more than
+  MEMORY_FRACTION of one device's `limit`, compiled again at a
+  proportionally smaller batch (a bucket, whole worlds per device, at least
+  8 per device). BYTES_PER_WORLD is a clutter figure: a scenario of more
+  obstacles (BARN's 365 cylinders) needs more per world. Returns (batch,
+  compiled program)."""
+  measure = program_bytes if measure is None else measure
   budget = limit * MEMORY_FRACTION
   compiled = compile_at(bs)
   for _ in range(tries):
-    need = program_bytes(compiled)
+    need = measure(compiled)
     if need is None or need <= budget or bs <= 8 * ndev:
       break
     new = scaled_batch(bs, need, budget, ndev)
@@ -188,7 +191,18 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   limit = device_memory_limit()
   compile_at = lambda size: run.lower(*inputs(episodes[:size], size)).compile()   # noqa: E731
   if limit and not batch_size:   # the default batch, measured against the device's memory before it runs
-    bs, program = fit_batch(compile_at, bs, limit, ndev)
+    # the solvability columns run at the same batch, after the rollout: the larger of the two programs counts
+    fns = envs.solver_for(env, spec.scenario_config) if solvable else None
+
+    def both(size):
+      args = inputs(episodes[:size], size)
+      return run.lower(*args).compile(), (fns[1].lower(args[4], spec.scenario_config).compile()
+                                          if fns is not None else None)
+
+    def larger(progs):
+      sizes = [program_bytes(p) for p in progs if p is not None]
+      return None if None in sizes else max(sizes)
+    bs, (program, _) = fit_batch(both, bs, limit, ndev, measure=larger)
   elif limit:                    # the user's batch: one line instead of the allocator's failure
     program = compile_at(bs)
     need = program_bytes(program)
