@@ -171,7 +171,8 @@ class NavEnv(brax_base.Env):
 
   def __init__(self, scenario: str = "clutter", scenario_config=None,
                config: EnvConfig | None = None, normalize_action: bool = False,
-               obs_bins: int = 36, reward_weights: RewardWeights | None = None):
+               obs_bins: int = 36, reward_weights: RewardWeights | None = None,
+               obs_lidar_max: float = 0.0):
     cfg_cls, gen = scenarios.get(scenario)
     self.scenario = scenario
     self.scenario_config = cfg_cls() if scenario_config is None else scenario_config
@@ -183,6 +184,7 @@ class NavEnv(brax_base.Env):
     self.info = scenarios.info(scenario)
     self.normalize_action = normalize_action
     self.obs_bins = obs_bins
+    self.obs_lidar_max = float(obs_lidar_max)   # the flat observation's lidar clip [m]; 0: range_max
     self.reward_weights = RewardWeights() if reward_weights is None else reward_weights
     struct.validate(self.reward_weights, "reward.")
     c = self.config
@@ -313,7 +315,7 @@ class NavEnv(brax_base.Env):
 
   def flat_obs(self, obs: Observation) -> jax.Array:
     """The learning observation vector (mjx_env/observation.py `flat`)."""
-    return obs_lib.flat(obs, self.robot, self.obs_bins)
+    return obs_lib.flat(obs, self.robot, self.obs_bins, self.obs_lidar_max)
 
   # ---- internals ----------------------------------------------------------
   def _advance(self, sim: SimState, cmd: jax.Array, c: EnvConfig) -> SimState:

@@ -67,12 +67,21 @@ def observe(robot: RobotSpec, world: World, pose: jax.Array, t: jax.Array, key: 
                      goal_is_line=world.goal_is_line)
 
 
-def flat(obs: Observation, robot: RobotSpec, bins: int) -> jax.Array:
-  """Fixed-size vector for learning: min-pooled lidar bins scaled to [0, 1],
-  goal distance / bearing in the robot's odometry frame, twist, ranges.
-  Shape: (bins + 5 + num_ranges,) float32."""
-  spec = robot.lidar
-  r = jnp.minimum(obs.scan.ranges, spec.range_max) / spec.range_max
+def lidar_range(robot: RobotSpec, lidar_max: float = 0.0) -> float:
+  """The range [m] the learning observation's lidar bins are clipped to and
+  divided by: `lidar_max` where positive (at most the lidar's range_max),
+  else range_max."""
+  top = float(robot.lidar.range_max)
+  return min(float(lidar_max), top) if lidar_max and lidar_max > 0 else top
+
+
+def flat(obs: Observation, robot: RobotSpec, bins: int, lidar_max: float = 0.0) -> jax.Array:
+  """Fixed-size vector for learning: min-pooled lidar bins scaled to [0, 1]
+  (each ray clipped to `lidar_max` metres and divided by it; 0: the lidar's
+  range_max), goal distance / bearing in the robot's odometry frame, twist,
+  ranges. Shape: (bins + 5 + num_ranges,) float32."""
+  top = lidar_range(robot, lidar_max)
+  r = jnp.minimum(obs.scan.ranges, top) / top
   pooled = r.reshape(bins, -1).min(-1)
   g = obs.goal - obs.odom[:2]
   c, s = jnp.cos(obs.odom[2]), jnp.sin(obs.odom[2])

@@ -72,18 +72,19 @@ class PPOParams:
                                     f"{shape if shape is not None else type(v).__name__}")
 
 
-def flat_obs(obs: Observation, robot: RobotSpec, obs_bins: int) -> jax.Array:
+def flat_obs(obs: Observation, robot: RobotSpec, obs_bins: int, lidar_max: float = 0.0) -> jax.Array:
   """The training observation (obs_bins + 5 + num_ranges,) float32, computed by
   the environment's own function (mjx_env.observation.flat; NavEnv._flat_obs in
   earlier versions, which reads only the robot spec and obs_bins):
-  [min-pooled lidar bins / range_max (obs_bins), tanh(goal distance / 3 m),
+  [min-pooled lidar bins, each ray clipped to lidar_max (0: range_max) and
+  divided by it (obs_bins), tanh(goal distance / 3 m),
   cos(goal bearing), sin(goal bearing), v / v_max, w / w_max, min(ranges, 1 m)],
   the goal taken in the odometry frame."""
   try:
     from mjx_env.observation import flat
   except ImportError:  # pragma: no cover - before mjx_env/observation.py
     return NavEnv._flat_obs(types.SimpleNamespace(robot=robot, obs_bins=obs_bins), obs)
-  return flat(obs, robot, obs_bins)
+  return flat(obs, robot, obs_bins, lidar_max)
 
 
 def robot_entry(robot: RobotSpec) -> dict:
@@ -118,6 +119,10 @@ def check_compatible(policy_json: dict, robot_spec: RobotSpec) -> None:
   struct.require(isinstance(bins, int) and bins >= 1 and robot_spec.lidar.num_rays % bins == 0,
                  f"policy {where}: observation obs_bins={bins!r} does not divide the "
                  f"{robot_spec.lidar.num_rays} lidar rays")
+  top = obs.get("lidar_max", robot_spec.lidar.range_max)   # absent: policies before the option
+  struct.require(isinstance(top, (int, float)) and 0 < top <= robot_spec.lidar.range_max + 1e-6,
+                 f"policy {where}: observation lidar_max={top!r} must be in (0, "
+                 f"{robot_spec.lidar.range_max}] (the lidar's range_max)")
   struct.require(size == bins + 5 + robot_spec.num_ranges,
                  f"policy {where}: observation size={size!r}, expected obs_bins + 5 + "
                  f"num_ranges = {bins + 5 + robot_spec.num_ranges}")
@@ -212,6 +217,7 @@ def build(spec: dict, obs_mean, obs_std, policy_params, name: str = "ppo") -> Le
   from jax.flatten_util import ravel_pytree
   obs = spec["observation"]
   size, bins = int(obs["size"]), int(obs["obs_bins"])
+  lidar_max = float(obs.get("lidar_max", 0.0))   # absent: range_max
   rob = spec["robot"]
   robot = robots.get(rob["name"])
   flat, unravel = ravel_pytree(jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), policy_params))
@@ -237,7 +243,7 @@ def build(spec: dict, obs_mean, obs_std, policy_params, name: str = "ppo") -> Le
     return jnp.zeros((), jnp.int32)
 
   def act(params, memory, o: Observation):
-    a = mean_action(params, flat_obs(o, robot, bins))
+    a = mean_action(params, flat_obs(o, robot, bins, lidar_max))
     return jnp.clip(a, -1.0, 1.0) * jnp.asarray(scale), memory
 
   pol = LearnedPolicy(

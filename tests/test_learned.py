@@ -197,6 +197,43 @@ def test_flat_obs_equals_the_env_bitwise(env, states, observations):
   assert ours.shape == (3, 24 + 5 + 4)
 
 
+def test_lidar_clip_of_the_observation(env, observations):
+  """--obs-lidar-max R: each ray clipped to R metres and divided by R, the
+  rest of the vector unchanged; the env's and the loader's functions agree."""
+  near = NavEnv("open", env.scenario_config, env.config, normalize_action=True, obs_lidar_max=1.0)
+  fns = jax.jit(jax.vmap(lambda o: (env_flat(near, o), learned.flat_obs(o, env.robot, 36, 1.0),
+                                    learned.flat_obs(o, env.robot, 36))))
+  clipped, loader, full = (np.asarray(a) for a in fns(observations))
+  np.testing.assert_array_equal(clipped, loader)
+  r = np.minimum(np.asarray(observations.scan.ranges), 1.0).reshape(3, 36, -1).min(-1)
+  np.testing.assert_allclose(clipped[:, :36], r, rtol=1e-6)
+  np.testing.assert_array_equal(clipped[:, 36:], full[:, 36:])
+  assert np.any(clipped[:, :36] != full[:, :36])
+
+
+def test_loaded_policy_reads_its_lidar_clip(trained, env, observations, tmp_path):
+  """A policy whose policy.json says lidar_max = 1 m sees its lidar so: it acts
+  on ranges r as the same network clipped at range_max acts on
+  min(r, 1 m) * range_max / 1 m."""
+  import shutil
+  d = str(tmp_path / "near")
+  shutil.copytree(trained["out_dir"], d, ignore=shutil.ignore_patterns("checkpoints"))
+  sj = json.load(open(os.path.join(d, "policy.json")))
+  assert sj["observation"]["lidar_max"] == env.robot.lidar.range_max   # the default, recorded
+  sj["observation"]["lidar_max"] = 1.0
+  json.dump(sj, open(os.path.join(d, "policy.json"), "w"))
+  near, full = learned.load_ppo(d), learned.load_ppo(trained["out_dir"])
+  top = env.robot.lidar.range_max
+  scaled = observations.replace(scan=observations.scan.replace(
+      ranges=jnp.minimum(observations.scan.ranges, 1.0) * top))
+  a = np.asarray(jax.vmap(lambda o: near.act(near.default_params(env.robot), near.init(None), o)[0])(observations))
+  b = np.asarray(jax.vmap(lambda o: full.act(full.default_params(env.robot), full.init(None), o)[0])(scaled))
+  np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+  sj["observation"]["lidar_max"] = 9.0
+  with pytest.raises(ConfigError, match="lidar_max"):
+    learned.check_compatible(sj, env.robot)
+
+
 def test_loaded_act_is_brax_mean_action_jittable_batch_independent(trained, env, observations):
   pol = learned.load_ppo(trained["out_dir"])
   params = pol.default_params(env.robot)
@@ -276,6 +313,8 @@ def _args(*argv):
     (["--backend", "gpu"], "--backend"),
     (["--num-envs", "12", "--batch-size", "5"], "num_envs"),
     (["--obs-bins", "7"], "obs_bins"),
+    (["--obs-lidar-max", "9"], "obs_lidar_max"),
+    (["--obs-lidar-max", "-1"], "obs_lidar_max"),
     (["--reward-contact", "-1"], "reward_contact"),
 ])
 def test_bad_train_input_is_one_line_before_compile(tmp_path, argv, match):

@@ -17,7 +17,8 @@ The task, exactly as the trainer sees it:
 
 - Observation, (obs_bins + 5 + num_ranges,) float32, NavEnv's flat observation
   (mjx_env.observation.flat; NavEnv._flat_obs before):
-    [0, obs_bins)     lidar: ranges clipped to range_max, / range_max, reshaped to
+    [0, obs_bins)     lidar: ranges clipped to lidar_max (--obs-lidar-max; default
+                      range_max), / lidar_max, reshaped to
                       (obs_bins, num_rays / obs_bins) and min-pooled (bin 0 starts at
                       ray 0 = straight ahead, counterclockwise); 1 = nothing in range
     obs_bins          tanh(d / 3 m), d = goal distance in the odometry frame
@@ -72,6 +73,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from mjx_env import observation as obs_lib
 from mjx_env import robots, scenarios, struct
 from mjx_env.env import COLLISION, SUCCESS, EnvConfig, NavEnv, RewardWeights
 from mjx_env.struct import ConfigError
@@ -114,6 +116,8 @@ class TrainConfig:
   value_hidden: str = S("64,64", doc="value MLP hidden layer sizes, comma list")
   activation: str = S("swish", choices=learned.ACTIVATIONS, doc="hidden activation (flax.linen)")
   obs_bins: int = S(36, lo=1, hi=100000, doc="lidar bins of the observation (must divide num_rays)")
+  obs_lidar_max: float = S(0.0, lo=0.0, hi=1000.0, doc="range [m] the observation's lidar bins are clipped "
+                                                   "to and divided by; 0: the lidar's range_max")
   keep_checkpoints: bool = S(False, doc="also keep the policy of every evaluation, each a loadable "
                                         "policy directory checkpoints/step_N (N = progress.csv's step)")
   # NavEnv's RewardWeights as train.reward_* fields: defaults, bounds and docs from there
@@ -367,7 +371,8 @@ def _spec(scenario, scenario_config, env_config, robot, cfg: TrainConfig, episod
       "trainer": "brax.training.agents.ppo.train.train",
       "observation": {
           "kind": learned.OBS_KIND, "size": obs_size, "obs_bins": cfg.obs_bins,
-          "layout": [f"lidar min-pooled bins / range_max [0:{cfg.obs_bins}]",
+          "lidar_max": obs_lib.lidar_range(robot, cfg.obs_lidar_max),
+          "layout": [f"lidar min-pooled bins of min(range, lidar_max) / lidar_max [0:{cfg.obs_bins}]",
                      "tanh(goal distance / 3 m)", "cos(goal bearing)", "sin(goal bearing)",
                      "v / v_max", "w / w_max", "min(range sensors, 1 m)"],
           "normalizer": "running mean / std (brax, welford)" if cfg.normalize_observations else "none",
@@ -403,6 +408,9 @@ def train(scenario: str = "clutter", robot: str | None = None, num_timesteps: in
   cfg = make_config(num_timesteps=int(num_timesteps), seed=seed, **options)
   sc, ec = resolve_env(scenario, robot, sets, backend)
   spec_robot = robots.get(ec.robot, ec.robot_asset)
+  struct.require(cfg.obs_lidar_max <= spec_robot.lidar.range_max,
+                 f"train.obs_lidar_max={cfg.obs_lidar_max} is beyond robot {ec.robot}'s lidar "
+                 f"range_max={spec_robot.lidar.range_max}")
   struct.require(spec_robot.lidar.num_rays % cfg.obs_bins == 0,
                  f"train.obs_bins={cfg.obs_bins} must divide robot {ec.robot}'s "
                  f"{spec_robot.lidar.num_rays} lidar rays")
@@ -421,7 +429,7 @@ def train(scenario: str = "clutter", robot: str | None = None, num_timesteps: in
   from flax import linen
 
   env = NavEnv(scenario, sc, ec, normalize_action=True, obs_bins=cfg.obs_bins,
-               reward_weights=cfg.reward_weights)
+               reward_weights=cfg.reward_weights, obs_lidar_max=cfg.obs_lidar_max)
   spec = _spec(scenario, sc, ec, spec_robot, cfg, episode_length, ec.backend, env.observation_size)
   header = {"scenario": scenario, "robot": ec.robot, "backend": ec.backend,
             "num_timesteps": cfg.num_timesteps, "seed": cfg.seed, "num_envs": cfg.num_envs,
@@ -499,6 +507,8 @@ def add_train_parser(subparsers) -> Any:
   p.add_argument("--entropy-cost", type=float, default=None)
   p.add_argument("--discounting", type=float, default=None)
   p.add_argument("--obs-bins", type=int, default=None)
+  p.add_argument("--obs-lidar-max", type=float, default=None,
+                 help="range [m] the observation's lidar is clipped to and divided by (default: range_max)")
   p.add_argument("--keep-checkpoints", action="store_true", default=None,
                  help="also keep the policy of every evaluation in OUT/checkpoints/step_N")
   for f in dataclasses.fields(RewardWeights):
@@ -510,7 +520,7 @@ def add_train_parser(subparsers) -> Any:
 
 _OPTIONS = ("num_envs", "episode_length", "learning_rate", "batch_size", "num_minibatches",
             "unroll_length", "num_evals", "num_eval_envs", "num_resets_per_eval", "entropy_cost",
-            "discounting", "obs_bins", "keep_checkpoints", *("reward_" + n for n in struct.field_names(RewardWeights)))
+            "discounting", "obs_bins", "obs_lidar_max", "keep_checkpoints", *("reward_" + n for n in struct.field_names(RewardWeights)))
 
 
 def options_from_args(a) -> dict:
