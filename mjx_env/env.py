@@ -172,7 +172,7 @@ class NavEnv(brax_base.Env):
   def __init__(self, scenario: str = "clutter", scenario_config=None,
                config: EnvConfig | None = None, normalize_action: bool = False,
                obs_bins: int = 36, reward_weights: RewardWeights | None = None,
-               obs_lidar_max: float = 0.0):
+               obs_lidar_max: float = 0.0, obs_lidar_scale: str = "linear"):
     cfg_cls, gen = scenarios.get(scenario)
     self.scenario = scenario
     self.scenario_config = cfg_cls() if scenario_config is None else scenario_config
@@ -185,6 +185,7 @@ class NavEnv(brax_base.Env):
     self.normalize_action = normalize_action
     self.obs_bins = obs_bins
     self.obs_lidar_max = float(obs_lidar_max)   # the flat observation's lidar clip [m]; 0: range_max
+    self.obs_lidar_scale = obs_lidar_scale      # "linear" or "log" (mjx_env/observation.py flat)
     self.reward_weights = RewardWeights() if reward_weights is None else reward_weights
     struct.validate(self.reward_weights, "reward.")
     c = self.config
@@ -315,7 +316,7 @@ class NavEnv(brax_base.Env):
 
   def flat_obs(self, obs: Observation) -> jax.Array:
     """The learning observation vector (mjx_env/observation.py `flat`)."""
-    return obs_lib.flat(obs, self.robot, self.obs_bins, self.obs_lidar_max)
+    return obs_lib.flat(obs, self.robot, self.obs_bins, self.obs_lidar_max, self.obs_lidar_scale)
 
   # ---- internals ----------------------------------------------------------
   def _advance(self, sim: SimState, cmd: jax.Array, c: EnvConfig) -> SimState:

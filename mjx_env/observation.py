@@ -75,13 +75,24 @@ def lidar_range(robot: RobotSpec, lidar_max: float = 0.0) -> float:
   return min(float(lidar_max), top) if lidar_max and lidar_max > 0 else top
 
 
-def flat(obs: Observation, robot: RobotSpec, bins: int, lidar_max: float = 0.0) -> jax.Array:
+LIDAR_SCALES = ("linear", "log")
+
+
+def flat(obs: Observation, robot: RobotSpec, bins: int, lidar_max: float = 0.0,
+         lidar_scale: str = "linear") -> jax.Array:
   """Fixed-size vector for learning: min-pooled lidar bins scaled to [0, 1]
-  (each ray clipped to `lidar_max` metres and divided by it; 0: the lidar's
-  range_max), goal distance / bearing in the robot's odometry frame, twist,
-  ranges. Shape: (bins + 5 + num_ranges,) float32."""
+  (each ray clipped to `lidar_max` metres, 0: the lidar's range_max, and
+  divided by it; with lidar_scale "log", log(r / range_min) / log(lidar_max /
+  range_min) instead, r clipped to [range_min, lidar_max], which resolves
+  the near field finely and still reads to lidar_max), goal distance / bearing in the
+  robot's odometry frame, twist, ranges. Shape: (bins + 5 + num_ranges,)
+  float32."""
   top = lidar_range(robot, lidar_max)
-  r = jnp.minimum(obs.scan.ranges, top) / top
+  if lidar_scale == "log":
+    lo = float(robot.lidar.range_min)
+    r = jnp.log(jnp.clip(obs.scan.ranges, lo, top) / lo) / np.float32(np.log(top / lo))
+  else:
+    r = jnp.minimum(obs.scan.ranges, top) / top
   pooled = r.reshape(bins, -1).min(-1)
   g = obs.goal - obs.odom[:2]
   c, s = jnp.cos(obs.odom[2]), jnp.sin(obs.odom[2])

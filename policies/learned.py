@@ -72,19 +72,20 @@ class PPOParams:
                                     f"{shape if shape is not None else type(v).__name__}")
 
 
-def flat_obs(obs: Observation, robot: RobotSpec, obs_bins: int, lidar_max: float = 0.0) -> jax.Array:
+def flat_obs(obs: Observation, robot: RobotSpec, obs_bins: int, lidar_max: float = 0.0,
+             lidar_scale: str = "linear") -> jax.Array:
   """The training observation (obs_bins + 5 + num_ranges,) float32, computed by
   the environment's own function (mjx_env.observation.flat; NavEnv._flat_obs in
   earlier versions, which reads only the robot spec and obs_bins):
   [min-pooled lidar bins, each ray clipped to lidar_max (0: range_max) and
-  divided by it (obs_bins), tanh(goal distance / 3 m),
+  divided by it, or its log scale (obs_bins), tanh(goal distance / 3 m),
   cos(goal bearing), sin(goal bearing), v / v_max, w / w_max, min(ranges, 1 m)],
   the goal taken in the odometry frame."""
   try:
     from mjx_env.observation import flat
   except ImportError:  # pragma: no cover - before mjx_env/observation.py
     return NavEnv._flat_obs(types.SimpleNamespace(robot=robot, obs_bins=obs_bins), obs)
-  return flat(obs, robot, obs_bins, lidar_max)
+  return flat(obs, robot, obs_bins, lidar_max, lidar_scale)
 
 
 def robot_entry(robot: RobotSpec) -> dict:
@@ -123,6 +124,9 @@ def check_compatible(policy_json: dict, robot_spec: RobotSpec) -> None:
   struct.require(isinstance(top, (int, float)) and 0 < top <= robot_spec.lidar.range_max + 1e-6,
                  f"policy {where}: observation lidar_max={top!r} must be in (0, "
                  f"{robot_spec.lidar.range_max}] (the lidar's range_max)")
+  scale = obs.get("lidar_scale", "linear")
+  struct.require(scale in ("linear", "log"),
+                 f"policy {where}: observation lidar_scale={scale!r}, this version reads 'linear' or 'log'")
   struct.require(size == bins + 5 + robot_spec.num_ranges,
                  f"policy {where}: observation size={size!r}, expected obs_bins + 5 + "
                  f"num_ranges = {bins + 5 + robot_spec.num_ranges}")
@@ -218,6 +222,7 @@ def build(spec: dict, obs_mean, obs_std, policy_params, name: str = "ppo") -> Le
   obs = spec["observation"]
   size, bins = int(obs["size"]), int(obs["obs_bins"])
   lidar_max = float(obs.get("lidar_max", 0.0))   # absent: range_max
+  lidar_scale = obs.get("lidar_scale", "linear")
   rob = spec["robot"]
   robot = robots.get(rob["name"])
   flat, unravel = ravel_pytree(jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), policy_params))
@@ -243,7 +248,7 @@ def build(spec: dict, obs_mean, obs_std, policy_params, name: str = "ppo") -> Le
     return jnp.zeros((), jnp.int32)
 
   def act(params, memory, o: Observation):
-    a = mean_action(params, flat_obs(o, robot, bins, lidar_max))
+    a = mean_action(params, flat_obs(o, robot, bins, lidar_max, lidar_scale))
     return jnp.clip(a, -1.0, 1.0) * jnp.asarray(scale), memory
 
   pol = LearnedPolicy(

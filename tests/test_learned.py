@@ -211,6 +211,21 @@ def test_lidar_clip_of_the_observation(env, observations):
   assert np.any(clipped[:, :36] != full[:, :36])
 
 
+def test_log_lidar_scale_of_the_observation(env, observations):
+  """--obs-lidar-scale log: log(r / range_min) / log(lidar_max / range_min),
+  r clipped to [range_min, lidar_max]: 0 at range_min, 1 at lidar_max."""
+  log_env = NavEnv("open", env.scenario_config, env.config, normalize_action=True, obs_lidar_scale="log")
+  o = observations.replace(scan=observations.scan.replace(
+      ranges=observations.scan.ranges.at[:, 0].set(0.05).at[:, 1].set(jnp.inf)))
+  fns = jax.jit(jax.vmap(lambda x: (env_flat(log_env, x), learned.flat_obs(x, env.robot, 36, 0.0, "log"))))
+  ours, loader = (np.asarray(a) for a in fns(o))
+  np.testing.assert_array_equal(ours, loader)
+  lo, top = env.robot.lidar.range_min, env.robot.lidar.range_max
+  r = np.clip(np.asarray(o.scan.ranges), lo, top).reshape(3, 36, -1).min(-1)
+  np.testing.assert_allclose(ours[:, :36], np.log(r / lo) / np.log(top / lo), rtol=1e-5, atol=1e-6)
+  assert np.all(ours[:, 0] == 0.0) and np.all((ours[:, :36] >= 0) & (ours[:, :36] <= 1))
+
+
 def test_loaded_policy_reads_its_lidar_clip(trained, env, observations, tmp_path):
   """A policy whose policy.json says lidar_max = 1 m sees its lidar so: it acts
   on ranges r as the same network clipped at range_max acts on
@@ -231,6 +246,9 @@ def test_loaded_policy_reads_its_lidar_clip(trained, env, observations, tmp_path
   np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
   sj["observation"]["lidar_max"] = 9.0
   with pytest.raises(ConfigError, match="lidar_max"):
+    learned.check_compatible(sj, env.robot)
+  sj["observation"].update(lidar_max=1.0, lidar_scale="sqrt")
+  with pytest.raises(ConfigError, match="lidar_scale"):
     learned.check_compatible(sj, env.robot)
 
 
@@ -315,6 +333,7 @@ def _args(*argv):
     (["--obs-bins", "7"], "obs_bins"),
     (["--obs-lidar-max", "9"], "obs_lidar_max"),
     (["--obs-lidar-max", "-1"], "obs_lidar_max"),
+    (["--obs-lidar-scale", "sqrt"], "obs_lidar_scale"),
     (["--reward-contact", "-1"], "reward_contact"),
 ])
 def test_bad_train_input_is_one_line_before_compile(tmp_path, argv, match):

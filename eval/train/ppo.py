@@ -18,7 +18,8 @@ The task, exactly as the trainer sees it:
 - Observation, (obs_bins + 5 + num_ranges,) float32, NavEnv's flat observation
   (mjx_env.observation.flat; NavEnv._flat_obs before):
     [0, obs_bins)     lidar: ranges clipped to lidar_max (--obs-lidar-max; default
-                      range_max), / lidar_max, reshaped to
+                      range_max), / lidar_max (or, --obs-lidar-scale log,
+                      log(r / range_min) / log(lidar_max / range_min)), reshaped to
                       (obs_bins, num_rays / obs_bins) and min-pooled (bin 0 starts at
                       ray 0 = straight ahead, counterclockwise); 1 = nothing in range
     obs_bins          tanh(d / 3 m), d = goal distance in the odometry frame
@@ -118,6 +119,9 @@ class TrainConfig:
   obs_bins: int = S(36, lo=1, hi=100000, doc="lidar bins of the observation (must divide num_rays)")
   obs_lidar_max: float = S(0.0, lo=0.0, hi=1000.0, doc="range [m] the observation's lidar bins are clipped "
                                                    "to and divided by; 0: the lidar's range_max")
+  obs_lidar_scale: str = S("linear", choices=obs_lib.LIDAR_SCALES,
+                           doc="the observation's lidar scale: linear r / lidar_max, or "
+                               "log(r / range_min) / log(lidar_max / range_min)")
   keep_checkpoints: bool = S(False, doc="also keep the policy of every evaluation, each a loadable "
                                         "policy directory checkpoints/step_N (N = progress.csv's step)")
   # NavEnv's RewardWeights as train.reward_* fields: defaults, bounds and docs from there
@@ -372,7 +376,10 @@ def _spec(scenario, scenario_config, env_config, robot, cfg: TrainConfig, episod
       "observation": {
           "kind": learned.OBS_KIND, "size": obs_size, "obs_bins": cfg.obs_bins,
           "lidar_max": obs_lib.lidar_range(robot, cfg.obs_lidar_max),
-          "layout": [f"lidar min-pooled bins of min(range, lidar_max) / lidar_max [0:{cfg.obs_bins}]",
+          "lidar_scale": cfg.obs_lidar_scale,
+          "layout": [f"lidar min-pooled bins of "
+                     f"{'log(clip(range, range_min, lidar_max) / range_min) / log(lidar_max / range_min)' if cfg.obs_lidar_scale == 'log' else 'min(range, lidar_max) / lidar_max'}"
+                     f" [0:{cfg.obs_bins}]",
                      "tanh(goal distance / 3 m)", "cos(goal bearing)", "sin(goal bearing)",
                      "v / v_max", "w / w_max", "min(range sensors, 1 m)"],
           "normalizer": "running mean / std (brax, welford)" if cfg.normalize_observations else "none",
@@ -429,7 +436,8 @@ def train(scenario: str = "clutter", robot: str | None = None, num_timesteps: in
   from flax import linen
 
   env = NavEnv(scenario, sc, ec, normalize_action=True, obs_bins=cfg.obs_bins,
-               reward_weights=cfg.reward_weights, obs_lidar_max=cfg.obs_lidar_max)
+               reward_weights=cfg.reward_weights, obs_lidar_max=cfg.obs_lidar_max,
+               obs_lidar_scale=cfg.obs_lidar_scale)
   spec = _spec(scenario, sc, ec, spec_robot, cfg, episode_length, ec.backend, env.observation_size)
   header = {"scenario": scenario, "robot": ec.robot, "backend": ec.backend,
             "num_timesteps": cfg.num_timesteps, "seed": cfg.seed, "num_envs": cfg.num_envs,
@@ -509,6 +517,7 @@ def add_train_parser(subparsers) -> Any:
   p.add_argument("--obs-bins", type=int, default=None)
   p.add_argument("--obs-lidar-max", type=float, default=None,
                  help="range [m] the observation's lidar is clipped to and divided by (default: range_max)")
+  p.add_argument("--obs-lidar-scale", default=None, help="the observation's lidar scale: linear (default) or log")
   p.add_argument("--keep-checkpoints", action="store_true", default=None,
                  help="also keep the policy of every evaluation in OUT/checkpoints/step_N")
   for f in dataclasses.fields(RewardWeights):
@@ -520,7 +529,7 @@ def add_train_parser(subparsers) -> Any:
 
 _OPTIONS = ("num_envs", "episode_length", "learning_rate", "batch_size", "num_minibatches",
             "unroll_length", "num_evals", "num_eval_envs", "num_resets_per_eval", "entropy_cost",
-            "discounting", "obs_bins", "obs_lidar_max", "keep_checkpoints", *("reward_" + n for n in struct.field_names(RewardWeights)))
+            "discounting", "obs_bins", "obs_lidar_max", "obs_lidar_scale", "keep_checkpoints", *("reward_" + n for n in struct.field_names(RewardWeights)))
 
 
 def options_from_args(a) -> dict:
