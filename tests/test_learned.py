@@ -371,12 +371,13 @@ def test_brax_shim_replicates_like_pmap():
   assert jax.tree.structure(again) == jax.tree.structure(rep)
 
 
-def test_shipped_clutter_policy_loads_and_acts(env, observations):
+@pytest.mark.parametrize("name", ["ppo_clutter", "ppo_clutter_h200"])
+def test_shipped_clutter_policy_loads_and_acts(env, observations, name):
   """assets/policies/ppo_clutter (docs/learned.md), the learned baseline the
-  leaderboard runs: a finished clutter run for the TurtleBot3 that loads by
-  its documented spelling and acts within the robot's limits."""
-  d = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets", "policies",
-                   "ppo_clutter")
+  leaderboard runs, and ppo_clutter_h200, the 400 M-step GPU run: finished
+  clutter runs for the TurtleBot3 that load by their documented spelling
+  and act within the robot's limits."""
+  d = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets", "policies", name)
   spec = json.load(open(os.path.join(d, "policy.json")))
   assert spec["training"]["scenario"] == "clutter" and spec["training"]["finished"]
   assert spec["robot"]["name"] == env.robot.name
