@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_env import robots, struct
+from mjx_env.observation import LIDAR_SCALES
 from mjx_env.env import NavEnv, Observation
 from mjx_env.robots import RobotSpec
 from mjx_env.struct import ConfigError
@@ -125,8 +126,9 @@ def check_compatible(policy_json: dict, robot_spec: RobotSpec) -> None:
                  f"policy {where}: observation lidar_max={top!r} must be in (0, "
                  f"{robot_spec.lidar.range_max}] (the lidar's range_max)")
   scale = obs.get("lidar_scale", "linear")
-  struct.require(scale in ("linear", "log"),
-                 f"policy {where}: observation lidar_scale={scale!r}, this version reads 'linear' or 'log'")
+  struct.require(scale in LIDAR_SCALES,
+                 f"policy {where}: observation lidar_scale={scale!r}, this version reads one of "
+                 f"{', '.join(LIDAR_SCALES)}")
   struct.require(size == bins + 5 + robot_spec.num_ranges,
                  f"policy {where}: observation size={size!r}, expected obs_bins + 5 + "
                  f"num_ranges = {bins + 5 + robot_spec.num_ranges}")
