@@ -97,14 +97,16 @@ def solver_for(env: NavEnv, scenario_config):
 
 
 def solvability_columns(env: NavEnv, keys: jax.Array, scenario_config, episodes,
-                        worlds=None) -> dict | None:
+                        worlds=None, of_worlds=None) -> dict | None:
   """{solvable, shortest_path_m} of the keys' worlds (or of `worlds`, the
   same worlds already generated: `prelude`'s), or None where the scenario
-  has neither a centred arena nor a planner of its own."""
+  has neither a centred arena nor a planner of its own. `of_worlds`: a
+  program compiled for these worlds' shapes (run_episodes' fitted one) in
+  place of `solver`'s jitted one."""
   fns = solver_for(env, scenario_config)
   if fns is None:
     return None
-  of_keys, of_worlds = fns
+  of_keys, of_worlds = fns[0], of_worlds or fns[1]
   if worlds is not None:
     ok, shortest = of_worlds(worlds, scenario_config)
   else:

@@ -189,7 +189,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
 
   t0 = time.perf_counter()
   limit = device_memory_limit()
-  compile_at = lambda size: run.lower(*inputs(episodes[:size], size)).compile()   # noqa: E731
+  solver_program = None            # the fitted shortest-path program, where one was compiled
   if limit and not batch_size:   # the default batch, measured against the device's memory before it runs
     # the solvability columns run at the same batch, after the rollout: the larger of the two programs counts
     fns = envs.solver_for(env, spec.scenario_config) if solvable else None
@@ -202,9 +202,9 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     def larger(progs):
       sizes = [program_bytes(p) for p in progs if p is not None]
       return None if None in sizes else max(sizes)
-    bs, (program, _) = fit_batch(both, bs, limit, ndev, measure=larger)
+    bs, (program, solver_program) = fit_batch(both, bs, limit, ndev, measure=larger)
   elif limit:                    # the user's batch: one line instead of the allocator's failure
-    program = compile_at(bs)
+    program = run.lower(*inputs(episodes[:bs], bs)).compile()
     need = program_bytes(program)
     if need and need > limit:
       fit = scaled_batch(bs, need, limit * MEMORY_FRACTION, ndev)
@@ -229,7 +229,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     rec = distributed.gather(rec).columns()   # every process's rows, on every process
     if t_compile is None:
       t_compile = time.perf_counter() - tb
-    extra = (envs.solvability_columns(env, keys, spec.scenario_config, eps, worlds)
+    extra = (envs.solvability_columns(env, keys, spec.scenario_config, eps, worlds, solver_program)
              if solvable else None)
     if extra is not None:
       rec = dict(rec, **distributed.gather(extra))
