@@ -43,23 +43,34 @@ def ray_boxes(origin: jax.Array, dirs: jax.Array, center: jax.Array,
     (R, K) distance >= 0 to the first surface crossing, +inf on a miss. From
     inside a box the exit distance is returned (as MuJoCo's mj_ray does).
   """
+  # Each axis's slab as its own (R, K) expression, no (R, K, 2) stack and no
+  # intermediate another op must read back: the whole test fuses into the
+  # caller's minimum over K, so no (R, K) array is materialised.
   o = to_local(origin, center, yaw)                       # (K, 2)
   c, s = jnp.cos(yaw), jnp.sin(yaw)
   dx = dirs[:, None, 0] * c + dirs[:, None, 1] * s        # (R, K)
   dy = -dirs[:, None, 0] * s + dirs[:, None, 1] * c
-  d = jnp.stack([dx, dy], -1)                             # (R, K, 2)
-  small = jnp.abs(d) < _EPS
-  inside_slab = jnp.abs(o) <= half                        # (K, 2)
-  safe = jnp.where(small, 1.0, d)
-  t1 = (-half - o) / safe
-  t2 = (half - o) / safe
-  lo = jnp.where(small, jnp.where(inside_slab, -INF, INF), jnp.minimum(t1, t2))
-  hi = jnp.where(small, jnp.where(inside_slab, INF, -INF), jnp.maximum(t1, t2))
-  tmin = jnp.max(lo, -1)
-  tmax = jnp.min(hi, -1)
+  lo_x, hi_x = _slab(dx, o[:, 0], half[:, 0])
+  lo_y, hi_y = _slab(dy, o[:, 1], half[:, 1])
+  tmin = jnp.maximum(lo_x, lo_y)
+  tmax = jnp.minimum(hi_x, hi_y)
   hit = (tmax >= tmin) & (tmax >= 0.0)
   t = jnp.where(tmin >= 0.0, tmin, tmax)
   return jnp.where(hit, t, INF)
+
+
+def _slab(d: jax.Array, o: jax.Array, half: jax.Array):
+  """Entry and exit distances (R, K) of rays of local direction component d
+  (R, K) through the slab |x| <= half (K,) from local coordinate o (K,);
+  a ray parallel to the slab is inside it everywhere or nowhere."""
+  small = jnp.abs(d) < _EPS
+  inside = jnp.abs(o) <= half
+  safe = jnp.where(small, 1.0, d)
+  t1 = (-half - o) / safe
+  t2 = (half - o) / safe
+  lo = jnp.where(small, jnp.where(inside, -INF, INF), jnp.minimum(t1, t2))
+  hi = jnp.where(small, jnp.where(inside, INF, -INF), jnp.maximum(t1, t2))
+  return lo, hi
 
 
 def ray_circles(origin: jax.Array, dirs: jax.Array, center: jax.Array,
@@ -71,7 +82,7 @@ def ray_circles(origin: jax.Array, dirs: jax.Array, center: jax.Array,
   Returns (R, K), +inf on a miss; from inside a circle, the exit distance.
   """
   oc = origin - center                                    # (K, 2)
-  b = dirs @ oc.T                                         # (R, K) = d . oc
+  b = dirs[:, None, 0] * oc[None, :, 0] + dirs[:, None, 1] * oc[None, :, 1]   # (R, K) = d . oc, no dot to fuse around
   cr = dirs[:, None, 0] * oc[None, :, 1] - dirs[:, None, 1] * oc[None, :, 0]
   disc = radius**2 - cr**2
   sq = jnp.sqrt(jnp.maximum(disc, 0.0))

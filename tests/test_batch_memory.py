@@ -152,3 +152,28 @@ def test_barn_shortest_path_needs_little_memory_per_world():
   assert per_world < 4e6, f"{per_world / 1e6:.1f} MB per world"
   ok, length = of_worlds(worlds, spec.scenario_config)
   assert np.all(np.asarray(ok)) and np.all((np.asarray(length) > 8.0) & (np.asarray(length) < 15.0))
+
+
+def test_the_lidar_cast_holds_no_more_than_one_rays_by_slots_array():
+  """The lidar's memory per world bounds the batch. Its box test is
+  elementwise per axis (no (rays, slots, 2) stack reduced over the axis)
+  and its circle test has no dot, so nothing but the final minimum over
+  the slots reads an intermediate back: XLA:CPU keeps one (rays x slots)
+  array of the masked distances, and a GPU fuses even that into the
+  minimum. The stacked form held 5.7 of them on clutter (147 kB a world)."""
+  import jax
+
+  from eval.pipeline import envs, rollout
+  from mjx_env import sensors
+  spec = config_lib.resolve("clutter", "state_machine", None, {"env.backend": "planar"})
+  env = envs.env_for(spec)
+  lid = env.robot.lidar
+  worlds = envs.worlds_of(env, rollout.episode_keys(0, np.arange(8)))
+
+  def scan(w):
+    origin, ang = sensors.lidar_geometry(lid, w.start)
+    return sensors.cast(w, origin, lid.mount[2], ang)
+  mem = jax.jit(jax.vmap(scan)).lower(worlds).compile().memory_analysis()
+  slots = worlds.box_valid.shape[-1] + worlds.pillar_valid.shape[-1]
+  one_array = lid.num_rays * slots * 4
+  assert mem.temp_size_in_bytes / 8 <= 1.25 * one_array, f"{mem.temp_size_in_bytes / 8 / 1e3:.1f} kB per world"
