@@ -105,6 +105,9 @@ def _parser() -> argparse.ArgumentParser:
   p.add_argument("--baseline-runs", type=int, default=1, help="C MuJoCo timings; the median is reported")
   p.add_argument("--baseline-min-seconds", type=float, default=0.0,
                  help="scale the C MuJoCo episodes up until one timing lasts this long")
+  p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                 help="override a field of the workload's rollout and end-to-end rows (repeatable), "
+                      "e.g. env.physics_dt=0.05")
   p.add_argument("--out", default="results/bench/bench.json", help="the JSON file to write (a file, not a directory)")
   p.add_argument("--quiet", action="store_true")
 
@@ -302,6 +305,7 @@ def _ints(text, name):
 def _cmd_bench(a) -> int:
   import jax
   from eval.experiments import bench
+  from eval.pipeline import spec as config_lib
   backends = [b.strip() for b in a.backends.split(",") if b.strip()]
   for b in backends:
     if b not in ("mjx", "planar"):
@@ -313,10 +317,13 @@ def _cmd_bench(a) -> int:
       [4096, 65536, 262144] if gpu else [256])
   base_eps = a.baseline_episodes if a.baseline_episodes is not None else (64 if gpu else 4)
   extra = {} if a.time_limit is None else {"env.time_limit": a.time_limit}
+  extra.update(config_lib.parse_sets(a.sets))
   if a.drive == "wheeled":
     if backends != ["mjx"]:
       raise ConfigError("--backends: the wheeled drive runs on the mjx backend only (--backends mjx)")
     extra["env.drive"] = "wheeled"
+  for be in backends:      # a wrong --set fails here, in one line, before any compile
+    bench.spec_for(a.workload, be, extra)
   devices = None
   if a.devices:
     devices = _ints(a.devices, "devices")
@@ -327,7 +334,8 @@ def _cmd_bench(a) -> int:
                   log=(lambda *x: None) if a.quiet else (lambda m: print(m, file=sys.stderr)),
                   devices=devices, lidar_chunks=[int(c) for c in a.lidar_chunks.split(",") if c.strip()],
                   barn_lidar=a.barn_lidar, e2e_episodes=a.e2e_episodes, baseline_runs=a.baseline_runs,
-                  baseline_min_s=a.baseline_min_seconds)
+                  baseline_min_s=a.baseline_min_seconds,
+                  e2e_args=[x for kv in a.sets for x in ("--set", kv)])
   print(bench.format_table(rep))
   print(f"wrote {a.out}")
   return 0

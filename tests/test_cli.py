@@ -101,6 +101,8 @@ BAD = [
     (["bench", "--drive", "wheeled", "--backends", "mjx,planar"], "backends"),
     (["bench", "--backends", "gpu"], "backends"),
     (["bench", "--devices", "1,64"], "devices"),
+    (["bench", "--set", "env.physics_dtt=0.05"], "physics_dtt"),
+    (["bench", "--set", "env.physics_dt=-1"], "physics_dt"),
 ]
 
 

@@ -6,6 +6,7 @@ import sys
 
 import jax
 import numpy as np
+import pytest
 
 from eval.pipeline import evaluation
 from eval.pipeline import spec as config
@@ -43,15 +44,20 @@ def test_four_devices_match_one(tmp_path):
 
 def test_bench_scaling_run_on_two_devices(tmp_path):
   """`batchnav bench --devices 1,2`: batch per device, the 2-device row has
-  its efficiency and the same outcomes as one device for the shared episodes."""
+  its efficiency and the same outcomes as one device for the shared episodes;
+  `--set` reaches the rows (a physics dt of 0.05 s: 2 physics steps per
+  control step)."""
   import json
   out = tmp_path / "bench.json"
   env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count=2 {os.environ.get('XLA_FLAGS', '')}")
   subprocess.run([sys.executable, "-m", "eval.cli", "bench", "--devices", "1,2", "--backends", "planar",
                   "--batch-sizes", "4", "--lidar-batches", "4", "--baseline-episodes", "0",
-                  "--time-limit", "2", "--out", str(out), "--quiet"], env=env, check=True,
-                 capture_output=True)
-  rows = json.loads(out.read_text())["rollout"]
+                  "--time-limit", "2", "--set", "env.physics_dt=0.05", "--out", str(out), "--quiet"],
+                 env=env, check=True, capture_output=True)
+  rep = json.loads(out.read_text())
+  rows = rep["rollout"]
+  assert rep["extra"]["env.physics_dt"] == "0.05"
+  assert rows[0]["physics_steps_per_s"] == pytest.approx(2 * rows[0]["episode_control_steps_per_s"])
   assert [(r["devices"], r["batch"]) for r in rows] == [(1, 4), (2, 8)]
   assert rows[1]["outcomes_match_one_device"] is True
   assert rows[1]["scaling_efficiency"] > 0

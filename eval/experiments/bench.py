@@ -153,7 +153,7 @@ def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=()) -
   shutil.rmtree(cache_dir, ignore_errors=True)
   env = dict(os.environ, BATCHNAV_COMPILE_CACHE=cache_dir)
   env.pop("JAX_COMPILATION_CACHE_DIR", None)
-  row = {"num_episodes": num_episodes, "backend": backend}
+  row = {"num_episodes": num_episodes, "backend": backend, "args": list(extra_args)}
   out = tempfile.mkdtemp(prefix="batchnav_e2e_")
   for label in ("cold", "warm"):
     argv = [sys.executable, "-m", "eval.cli", "eval", "--num-episodes", str(num_episodes), "--no-plots",
@@ -172,7 +172,7 @@ def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=()) -
 def run(workload: str, backends, batch_sizes, lidar_batches, baseline_episodes: int,
         baseline_steps: int, out: str | None, extra: dict | None = None, log=print,
         devices=None, lidar_chunks=(0,), barn_lidar: bool = False, e2e_episodes: int = 0,
-        baseline_runs: int = 1, baseline_min_s: float = 0.0) -> dict:
+        baseline_runs: int = 1, baseline_min_s: float = 0.0, e2e_args=()) -> dict:
   """`devices` (a list of device counts, e.g. [1, 2, 4]): a scaling run;
   batch_sizes are then per device, each row's batch is size x devices, and
   a row records its scaling efficiency against the 1-device row and whether
@@ -236,7 +236,8 @@ def run(workload: str, backends, batch_sizes, lidar_batches, baseline_episodes: 
   if e2e_episodes > 0:
     import tempfile
     for be in backends:
-      row = end_to_end(e2e_episodes, be, os.path.join(tempfile.gettempdir(), f"batchnav_e2e_cache_{be}"))
+      row = end_to_end(e2e_episodes, be, os.path.join(tempfile.gettempdir(), f"batchnav_e2e_cache_{be}"),
+                       e2e_args)
       report.setdefault("end_to_end", []).append(row)
       if out:
         _write(out, report)
