@@ -43,9 +43,10 @@ def ray_boxes(origin: jax.Array, dirs: jax.Array, center: jax.Array,
     (R, K) distance >= 0 to the first surface crossing, +inf on a miss. From
     inside a box the exit distance is returned (as MuJoCo's mj_ray does).
   """
-  # Each axis's slab as its own (R, K) expression, no (R, K, 2) stack and no
-  # intermediate another op must read back: the whole test fuses into the
-  # caller's minimum over K, so no (R, K) array is materialised.
+  # Each axis's slab as its own (R, K) expression, no (R, K, 2) stack reduced
+  # over its last axis: nothing but the caller's minimum over K reads an
+  # intermediate back, so the whole test can fuse into that minimum (XLA:CPU
+  # keeps one (R, K) array of the masked distances; a stack kept 5.7).
   o = to_local(origin, center, yaw)                       # (K, 2)
   c, s = jnp.cos(yaw), jnp.sin(yaw)
   dx = dirs[:, None, 0] * c + dirs[:, None, 1] * s        # (R, K)
