@@ -45,7 +45,7 @@ class Drive(Protocol):
 
 
 def make_drive(robot: RobotSpec, num_boxes: int, num_pillars: int, drive: str, backend: str,
-               physics_dt: float, solver_iterations: int) -> Drive:
+               physics_dt: float, solver_iterations: int, contact_slots: int = 0) -> Drive:
   """The drive for an EnvConfig's (drive, backend) pair; EnvConfig.check has
   already refused the pairs that do not exist (wheeled on planar)."""
   args = (robot, num_boxes, num_pillars, physics_dt)
@@ -53,4 +53,4 @@ def make_drive(robot: RobotSpec, num_boxes: int, num_pillars: int, drive: str, b
     return WheeledDrive(*args)
   if backend == "planar":
     return PlanarBackend(*args)
-  return KinematicDrive(*args, iterations=solver_iterations)
+  return KinematicDrive(*args, iterations=solver_iterations, contact_slots=contact_slots)

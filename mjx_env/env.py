@@ -56,6 +56,9 @@ class EnvConfig:
   physics_dt: float = S(0.01, lo=1e-4, hi=0.05, doc="physics step [s]")
   solver_iterations: int = S(8, lo=1, hi=100,
                              doc="MJX constraint solver iterations (kinematic drive on the mjx backend)")
+  contact_slots: int = S(0, lo=0, hi=100000,
+                         doc="MJX contact candidates (kinematic drive on the mjx backend): 0 every obstacle "
+                             "slot; k > 0 the k nearest boxes and k nearest pillars, chosen every physics step")
   control_period: float = S(0.1, lo=1e-3, hi=10.0, doc="sense-and-act period [s], a multiple of physics_dt")
   time_limit: float = P(60.0, lo=0.1, hi=3600.0,
                         doc="episode time limit [s] (traced: runs of any limit share one compiled program)")
@@ -104,6 +107,9 @@ class EnvConfig:
     struct.require(self.solver_iterations == 8 or (self.drive == "kinematic" and self.backend == "mjx"),
                    f"{prefix}solver_iterations applies to the kinematic drive on the mjx backend only "
                    f"(the planar backend has no solver; the wheeled drive fixes its own)")
+    struct.require(self.contact_slots == 0 or (self.drive == "kinematic" and self.backend == "mjx"),
+                   f"{prefix}contact_slots applies to the kinematic drive on the mjx backend only "
+                   f"(the planar backend tests the footprint against every obstacle exactly)")
     struct.require(abs(k - round(k)) < 1e-6 and round(k) >= 1,
                    f"{prefix}control_period={self.control_period} must be a positive multiple of "
                    f"{prefix}physics_dt={self.physics_dt}")
@@ -190,7 +196,7 @@ class NavEnv(brax_base.Env):
     struct.validate(self.reward_weights, "reward.")
     c = self.config
     self.drive = make_drive(self.robot, self.scenario_config.num_boxes, self.scenario_config.num_pillars,
-                            c.drive, c.backend, c.physics_dt, c.solver_iterations)
+                            c.drive, c.backend, c.physics_dt, c.solver_iterations, c.contact_slots)
 
   # ---- brax Env interface -------------------------------------------------
   @property

@@ -14,6 +14,12 @@ slides along walls (contacts are frictionless).
 
 The twist itself is limited first (|v| <= v_max, |w| <= w_max) and then
 slewed by at most a_max dt, alpha_max dt per step.
+
+`contact_slots` = k > 0 builds the model with k box and k pillar slots and
+fills them every physics step with the world's nearest obstacles to the
+robot (obstacle_slots.nearest_obstacles): fewer contact pairs for the
+collision pipeline and the solver, the same contacts wherever no more than
+k boxes or k pillars touch the robot at once.
 """
 from __future__ import annotations
 
@@ -26,7 +32,7 @@ from mujoco import mjx
 
 from mjx_env import geometry, mjcf
 from mjx_env.robots import RobotSpec
-from mjx_env.obstacle_slots import ObstacleSlots
+from mjx_env.obstacle_slots import ObstacleSlots, slot_counts
 from mjx_env.world import World
 
 
@@ -39,11 +45,13 @@ class KinematicDrive(ObstacleSlots):
   dt: float
   force_factor: float = 4.0
   iterations: int = 8      # constraint solver iterations (EnvConfig.solver_iterations)
+  contact_slots: int = 0   # 0: every obstacle slot in the model; k: the k nearest of each kind
 
   def __post_init__(self):
-    mj = mjcf.kinematic_model(self.robot, self.num_boxes, self.num_pillars, self.dt, self.iterations)
-    box_g, pil_g = mjcf.slot_geom_ids(mj, self.num_boxes, self.num_pillars)
-    box_m, pil_m = mjcf.slot_mocap_ids(mj, self.num_boxes, self.num_pillars)
+    nb, npil = slot_counts(self.num_boxes, self.num_pillars, self.contact_slots)
+    mj = mjcf.kinematic_model(self.robot, nb, npil, self.dt, self.iterations)
+    box_g, pil_g = mjcf.slot_geom_ids(mj, nb, npil)
+    box_m, pil_m = mjcf.slot_mocap_ids(mj, nb, npil)
     object.__setattr__(self, "mj_model", mj)
     object.__setattr__(self, "model", mjx.put_model(mj))
     object.__setattr__(self, "_ids", (box_g, pil_g, box_m, pil_m))
@@ -56,11 +64,12 @@ class KinematicDrive(ObstacleSlots):
 
   def init(self, world: World, forward: bool = True) -> mjx.Data:
     _, _, box_m, _ = self._ids
+    near = self.contact_world(world, world.start[:2], 0.0)
     d = mjx.make_data(self.model)
     d = d.replace(qpos=world.start.astype(jnp.float32),
-                  mocap_pos=self._mocap(world, 0.0, d.mocap_pos),
-                  mocap_quat=d.mocap_quat.at[box_m].set(self._box_quats(world)))
-    return mjx.forward(self.world_model(world), d) if forward else d
+                  mocap_pos=self._mocap(near, 0.0, d.mocap_pos),
+                  mocap_quat=d.mocap_quat.at[box_m].set(self._box_quats(near)))
+    return mjx.forward(self.world_model(near), d) if forward else d
 
   def pose(self, d: mjx.Data) -> jax.Array:
     """(x, y, yaw) now: read from qpos, which is current after a step."""
@@ -72,9 +81,16 @@ class KinematicDrive(ObstacleSlots):
     th = d.qpos[2] + 0.5 * w * self.dt
     target = jnp.stack([v * jnp.cos(th), v * jnp.sin(th), w])
     f = jnp.clip(self._mass * (target - d.qvel[:3]) / self.dt, -self._fmax, self._fmax)
+    if self.contact_slots <= 0:
+      d = d.replace(qfrc_applied=d.qfrc_applied.at[:3].set(f),
+                    mocap_pos=self._mocap(world, t_next, d.mocap_pos))
+      return mjx.step(self.world_model(world), d)
+    _, _, box_m, _ = self._ids
+    near = self.contact_world(world, d.qpos[:2], t_next)
     d = d.replace(qfrc_applied=d.qfrc_applied.at[:3].set(f),
-                  mocap_pos=self._mocap(world, t_next, d.mocap_pos))
-    return mjx.step(self.world_model(world), d)
+                  mocap_pos=self._mocap(near, t_next, d.mocap_pos),
+                  mocap_quat=d.mocap_quat.at[box_m].set(self._box_quats(near)))
+    return mjx.step(self.world_model(near), d)
 
   def odometry_increment(self, d_prev: mjx.Data, d: mjx.Data) -> jax.Array:
     """(ds, dth) of the true motion between two states (no wheels to slip)."""

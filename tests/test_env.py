@@ -226,3 +226,57 @@ def test_solver_iterations_reach_the_model():
   assert _env().drive.mj_model.opt.iterations == 8
   env = _env(solver_iterations=2)
   assert env.drive.mj_model.opt.iterations == 2 and int(env.drive.model.opt.iterations) == 2
+
+
+def _row_of_boxes():
+  """Six boxes in a row along +x (the nearest 0.3 m ahead of the robot's
+  edge), two pillars, one far and one at the side; the robot at the origin."""
+  w = world_lib.empty(6, 2)
+  xs = jnp.array([4.0, 0.6, 3.0, 8.0, 1.6, 20.0])
+  return w.replace(box_pos=jnp.stack([xs, jnp.zeros(6)], -1), box_half=jnp.full((6, 2), 0.2),
+                   box_valid=jnp.array([True, True, True, True, True, False]),
+                   pillar_pos=jnp.array([[9.0, 0.0], [0.0, 0.7]]), pillar_radius=jnp.full((2,), 0.1),
+                   pillar_valid=jnp.ones((2,), bool), goal=jnp.array([50.0, 0.0]))
+
+
+def test_nearest_obstacles_keeps_the_closest_slots_with_all_their_fields():
+  from mjx_env.obstacle_slots import nearest_obstacles, slot_counts
+  w = _row_of_boxes()
+  near = nearest_obstacles(w, jnp.zeros(2), 0.0, 2, 1)
+  np.testing.assert_allclose(np.asarray(near.box_pos[:, 0]), [0.6, 1.6])
+  np.testing.assert_allclose(np.asarray(near.pillar_pos), [[0.0, 0.7]])
+  assert near.box_move_t0.shape == (2,) and near.box_valid.all()
+  # A moving box ranks by where it is at t, and keeps its motion.
+  w2 = w.replace(box_pos_to=w.box_pos.at[3].set([0.3, 0.0]), box_move_t0=w.box_move_t0.at[3].set(0.0),
+                 box_move_time=w.box_move_time.at[3].set(1.0))
+  later = nearest_obstacles(w2, jnp.zeros(2), 1.0, 1, 1)
+  np.testing.assert_allclose(np.asarray(world_lib.box_pos_at(later, 1.0)), [[0.3, 0.0]], atol=1e-6)
+  # Unused slots rank last; counts never exceed the world's; 0 keeps every slot.
+  assert not nearest_obstacles(w, jnp.zeros(2), 0.0, 6, 2).box_valid[-1]
+  assert slot_counts(6, 2, 4) == (4, 2) and slot_counts(6, 2, 0) == (6, 2)
+  assert nearest_obstacles(w, jnp.zeros(2), 0.0, 6, 2) is w
+
+
+def test_contact_slots_give_the_contacts_of_every_slot():
+  """With 2 box and 2 pillar slots filled each physics step by the nearest
+  obstacles, a robot driven into the row of boxes stops against the first
+  exactly where the model of every slot stops it."""
+  from mjx_env.kinematic_drive import KinematicDrive
+  from mjx_env import robots
+  robot = robots.get("turtlebot3_burger")
+  w = _row_of_boxes()
+  poses = {}
+  for k in (0, 2):
+    drive = KinematicDrive(robot, 6, 2, 0.01, contact_slots=k)
+    assert len(drive._ids[0]) == (6 if k == 0 else 2)
+
+    @jax.jit
+    def run(w):
+      def body(d, i):
+        return drive.step(w, d, jnp.array([robot.v_max, 0.0]), (i + 1) * 0.01), None
+      d, _ = jax.lax.scan(body, drive.init(w, forward=False), jnp.arange(250))
+      return drive.pose(d)
+    poses[k] = np.asarray(run(w))
+  # 0.22 m/s for 2.5 s would reach x = 0.55; the box face at 0.4 stops the footprint first.
+  assert poses[0][0] < 0.4 - robot.radius + 0.02
+  np.testing.assert_allclose(poses[2], poses[0], atol=1e-5)
