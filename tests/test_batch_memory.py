@@ -43,6 +43,26 @@ def test_a_batch_too_large_shrinks_to_a_bucket_that_fits():
   assert got == evaluation.batch_bucket_floor(got) and prog.n == got and sizes == [30_000, got]
 
 
+def test_a_first_guess_too_small_grows_to_what_the_measured_bytes_allow():
+  """The first guess comes from a fixed per-world figure; worlds that need
+  less than it (the lidar after its per-axis rewrite) get the batch their
+  measured program allows, never more than the run wants."""
+  sizes = []
+
+  def compile_at(n):
+    sizes.append(n)
+    return _Fake(n, 1000)
+  limit = 4096 * 1000 * 4          # room for 8,192 worlds at the half of memory a batch may take
+  got, prog = evaluation.fit_batch(compile_at, 512, limit, most=30_000)
+  assert sizes == [512, 8192] and got == 8192 and prog.n == 8192
+  sizes.clear()
+  got, _ = evaluation.fit_batch(compile_at, 512, limit, most=2048)
+  assert got == 2048 and sizes == [512, 2048]
+  sizes.clear()
+  got, _ = evaluation.fit_batch(compile_at, 512, limit)          # no `most`: the guess stands
+  assert got == 512 and sizes == [512]
+
+
 def test_whole_worlds_per_device_and_a_floor_of_eight():
   got, _, _ = _fit(4096, 10**9, limit=10**9, ndev=4)
   assert got == 32            # 8 per device, though even that does not fit

@@ -82,18 +82,24 @@ def scaled_batch(bs: int, need: int, budget: float, ndev: int = 1) -> int:
 
 
 def fit_batch(compile_at, bs: int, limit: int, ndev: int = 1, tries: int = 4,
-              measure=None):
+              measure=None, most: int | None = None):
   """The batch a default-sized run uses on an accelerator: the program
   compiled at `bs` worlds (`compile_at(bs)`), and while XLA's analysis of it
   (`measure(compiled)`, default program_bytes) asks for more than
   MEMORY_FRACTION of one device's `limit`, compiled again at a
   proportionally smaller batch (a bucket, whole worlds per device, at least
-  8 per device). BYTES_PER_WORLD is a clutter figure: a scenario of more
-  obstacles (BARN's 365 cylinders) needs more per world. Returns (batch,
-  compiled program)."""
+  8 per device). Where it fits with room to spare and `most` (the batch the
+  run would take were memory no limit) is larger, compiled once more at the
+  batch the measured bytes allow, at most `most`: the first guess
+  (BYTES_PER_WORLD, a fixed clutter figure) neither caps a run whose worlds
+  need less nor overfills one whose worlds need more (BARN's 365
+  cylinders). Scaling from a smaller batch counts the program's fixed bytes
+  as per-world ones, so a grown batch errs small. Returns (batch, compiled
+  program)."""
   measure = program_bytes if measure is None else measure
   budget = limit * MEMORY_FRACTION
   compiled = compile_at(bs)
+  need = None
   for _ in range(tries):
     need = measure(compiled)
     if need is None or need <= budget or bs <= 8 * ndev:
@@ -103,6 +109,15 @@ def fit_batch(compile_at, bs: int, limit: int, ndev: int = 1, tries: int = 4,
       break
     bs = new
     compiled = compile_at(bs)
+  else:
+    need = measure(compiled)
+  if most and need is not None and need <= budget and bs < most:
+    grown = min(scaled_batch(bs, need, budget, ndev), most)
+    if grown > bs:
+      bigger = compile_at(grown)
+      more = measure(bigger)
+      if more is not None and more <= budget:
+        return grown, bigger
   return bs, compiled
 
 
@@ -202,7 +217,8 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     def larger(progs):
       sizes = [program_bytes(p) for p in progs if p is not None]
       return None if None in sizes else max(sizes)
-    bs, (program, solver_program) = fit_batch(both, bs, limit, ndev, measure=larger)
+    bs, (program, solver_program) = fit_batch(both, bs, limit, ndev, measure=larger,
+                                              most=-(-batch_bucket(n) // ndev) * ndev)
   elif limit:                    # the user's batch: one line instead of the allocator's failure
     program = run.lower(*inputs(episodes[:bs], bs)).compile()
     need = program_bytes(program)
