@@ -1,7 +1,7 @@
 """Wall time of one control step (env.step, vmapped over worlds, jitted) for
 map worlds against the default clutter world, on this machine's JAX device.
 
-  .venv/bin/python -m eval.experiments.map_cost [--worlds 64] [--steps 20] [--backends planar,mjx]
+  .venv/bin/python -m eval.experiments.map_cost [--worlds 64] [--steps 20] [--backends planar,mjx] [--contact-slots K]
   .venv/bin/python -m eval.experiments.map_cost --lidar-check [--poses 50]
   .venv/bin/python -m eval.experiments.map_cost --parts [--worlds 16]
 
@@ -28,9 +28,12 @@ from mjx_env import scenarios
 CASES = (("clutter", {}), ("map", {"map": "turtlebot3_world"}), ("map", {"map": "depot"}))
 
 
-def time_step(scenario: str, overrides: dict, backend: str, worlds: int, steps: int, repeats: int):
+def time_step(scenario: str, overrides: dict, backend: str, worlds: int, steps: int, repeats: int,
+              contact_slots: int = 0):
   cls, _ = scenarios.get(scenario)
-  env = mjx_env.NavEnv(scenario, cls(**overrides), mjx_env.EnvConfig(backend=backend))
+  cfg = mjx_env.EnvConfig(backend=backend, contact_slots=contact_slots if backend == "mjx" else 0)
+  cfg.check()
+  env = mjx_env.NavEnv(scenario, cls(**overrides), cfg)
   reset = jax.jit(jax.vmap(env.reset))
   step = jax.jit(jax.vmap(env.step))
   s = reset(jax.random.split(jax.random.PRNGKey(0), worlds))
@@ -120,6 +123,8 @@ def parser() -> argparse.ArgumentParser:
   ap.add_argument("--steps", type=int, default=20)
   ap.add_argument("--repeats", type=int, default=3)
   ap.add_argument("--backends", default="planar,mjx")
+  ap.add_argument("--contact-slots", type=int, default=0,
+                  help="env.contact_slots of the mjx rows (0: every slot)")
   ap.add_argument("--lidar-check", action="store_true")
   ap.add_argument("--poses", type=int, default=50)
   ap.add_argument("--parts", action="store_true", help="time the lidar scan and contact query alone")
@@ -137,7 +142,7 @@ def main(argv=None) -> int:
   print(f"device: {jax.devices()[0].device_kind}, {a.worlds} worlds, control step = 10 physics steps")
   for be in a.backends.split(","):
     for scenario, ov in CASES:
-      nb, npil, rays, ms = time_step(scenario, ov, be, a.worlds, a.steps, a.repeats)
+      nb, npil, rays, ms = time_step(scenario, ov, be, a.worlds, a.steps, a.repeats, a.contact_slots)
       name = scenario + (f"({ov['map']})" if ov else "")
       print(f"{be:7s} {name:24s} boxes {nb:5d} pillars {npil:3d} ray-box pairs/scan {rays * nb:8d}"
             f"  {ms:8.2f} ms / control step ({ms / a.worlds * 1e3:7.1f} us per world)", flush=True)
