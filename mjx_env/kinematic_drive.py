@@ -81,15 +81,11 @@ class KinematicDrive(ObstacleSlots):
     th = d.qpos[2] + 0.5 * w * self.dt
     target = jnp.stack([v * jnp.cos(th), v * jnp.sin(th), w])
     f = jnp.clip(self._mass * (target - d.qvel[:3]) / self.dt, -self._fmax, self._fmax)
-    if self.contact_slots <= 0:
-      d = d.replace(qfrc_applied=d.qfrc_applied.at[:3].set(f),
-                    mocap_pos=self._mocap(world, t_next, d.mocap_pos))
-      return mjx.step(self.world_model(world), d)
-    _, _, box_m, _ = self._ids
     near = self.contact_world(world, d.qpos[:2], t_next)
-    d = d.replace(qfrc_applied=d.qfrc_applied.at[:3].set(f),
-                  mocap_pos=self._mocap(near, t_next, d.mocap_pos),
-                  mocap_quat=d.mocap_quat.at[box_m].set(self._box_quats(near)))
+    d = d.replace(qfrc_applied=d.qfrc_applied.at[:3].set(f), mocap_pos=self._mocap(near, t_next, d.mocap_pos))
+    if near is not world:   # the slots hold other boxes than last step: their yaws too (init set the world's)
+      _, _, box_m, _ = self._ids
+      d = d.replace(mocap_quat=d.mocap_quat.at[box_m].set(self._box_quats(near)))
     return mjx.step(self.world_model(near), d)
 
   def odometry_increment(self, d_prev: mjx.Data, d: mjx.Data) -> jax.Array:

@@ -9,6 +9,8 @@ The model may hold fewer slots than the world (`contact_slots`): then
 chosen again every physics step, and only those are contact candidates."""
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 from mujoco import mjx
@@ -38,10 +40,9 @@ def nearest_obstacles(world: World, xy: jax.Array, t: jax.Array, num_boxes: int,
   dp = geometry.dist_circles(xy, world.pillar_pos, world.pillar_radius)
   ib = jax.lax.top_k(-jnp.where(world.box_valid, db, jnp.inf), num_boxes)[1] if num_boxes else jnp.zeros(0, jnp.int32)
   ip = jax.lax.top_k(-jnp.where(world.pillar_valid, dp, jnp.inf), num_pillars)[1] if num_pillars else jnp.zeros(0, jnp.int32)
-  box = {f: getattr(world, f)[ib] for f in ("box_pos", "box_half", "box_yaw", "box_height", "box_valid",
-                                             "box_pos_to", "box_move_t0", "box_move_time")}
-  pil = {f: getattr(world, f)[ip] for f in ("pillar_pos", "pillar_radius", "pillar_height", "pillar_valid")}
-  return world.replace(**box, **pil)
+  picked = {f.name: getattr(world, f.name)[ib if f.name.startswith("box_") else ip]
+            for f in dataclasses.fields(world) if f.name.startswith(("box_", "pillar_"))}
+  return world.replace(**picked)
 
 
 class ObstacleSlots:
