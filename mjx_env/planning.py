@@ -6,7 +6,9 @@ footprint disc centred there overlaps no obstacle (exact clearance, so every
 obstacle, low ones included, blocks). Shortest path lengths from the start
 cell are computed by repeated relaxation over the 8-neighbour grid (moves of
 h and h*sqrt(2); a diagonal move needs both side cells free, so paths never
-cut a corner), to convergence, in plain JAX and batched over worlds.
+cut a corner), in plain JAX and batched over worlds: to convergence, or
+until the one distance asked for is final (`distance_field`'s target), which
+leaves that distance and every shorter one bitwise as convergence would.
 
 The world is solvable when some free cell reached from the start lies in the
 goal (the goal disc, or past the finish line). The grid path is an upper bound
@@ -69,43 +71,55 @@ def _cell_of(p, nx: int, ny: int, cell: float):
 
 
 def shift(a, di, dj, fill):
-  """a moved by (di, dj) cells along its first two axes, `fill` shifted in."""
-  a = jnp.roll(a, (di, dj), (0, 1))
-  if di > 0:
-    a = a.at[:di].set(fill)
-  elif di < 0:
-    a = a.at[di:].set(fill)
-  if dj > 0:
-    a = a.at[:, :dj].set(fill)
-  elif dj < 0:
-    a = a.at[:, dj:].set(fill)
-  return a
+  """a moved by (di, dj) cells along its first two axes, `fill` shifted in
+  (one pad with a negative edge: no copy of the whole array per edge)."""
+  a = jnp.asarray(a)
+  cfg = [(di, -di, 0), (dj, -dj, 0)] + [(0, 0, 0)] * (a.ndim - 2)
+  return jax.lax.pad(a, jnp.asarray(fill, a.dtype), cfg)
 
 
 NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))
 
 
-def distance_field(d0, free, cell: float):
+def distance_field(d0, free, cell: float, target=None):
   """Grid distances (nx, ny) from the seeded cells of d0 (0 or a start
   offset there, +inf elsewhere) over the free cells, by 8-neighbour
   relaxation to convergence; a diagonal move needs both side cells free (no
-  corner cutting)."""
+  corner cutting).
+
+  With `target` (an (nx, ny) bool mask), the relaxation stops as soon as the
+  distance of the nearest target cell is final, and every cell at most that
+  far away holds its converged value, bitwise; cells farther away may hold
+  larger values than the converged ones. Why it is exact: after k sweeps
+  every cell holds the least float sum over the walks of at most k moves
+  (rounding is monotone), and a walk of more moves, each at least `cell`
+  long, sums to more than k * cell * (1 - 4 k u), u = 2**-24 the float32
+  rounding, which the stopping test compares against. A goal a tenth of the
+  map's diameter away stops after about a tenth of the sweeps."""
   nx, ny = free.shape
   h, hd = cell, cell * math.sqrt(2.0)
+
+  # the move from (i-di, j-dj) to (i, j) needs (i-di, j) and (i, j-dj) free
+  sides = [shift(free, di, 0, False) & shift(free, 0, dj, False) for di, dj in NEIGHBOURS[4:]]
 
   def relax(d):
     best = d
     for di, dj in NEIGHBOURS[:4]:
       best = jnp.minimum(best, shift(d, di, dj, INF) + h)
-    for di, dj in NEIGHBOURS[4:]:
-      # the move from (i-di, j-dj) to (i, j) needs (i-di, j) and (i, j-dj) free
-      side = shift(free, di, 0, False) & shift(free, 0, dj, False)
+    for (di, dj), side in zip(NEIGHBOURS[4:], sides):
       best = jnp.minimum(best, jnp.where(side, shift(d, di, dj, INF) + hd, INF))
     return jnp.where(free, best, INF)
 
+  def settled(d, it):
+    if target is None:
+      return jnp.asarray(False)
+    near = jnp.min(jnp.where(target, d, INF))
+    k = it.astype(jnp.float32)
+    return near <= k * h * (1.0 - 4.0 * k * 2.0 ** -24)
+
   def cond(c):
     d, prev_changed, it = c
-    return prev_changed & (it < nx * ny)
+    return prev_changed & (it < nx * ny) & ~settled(d, it)
 
   def body(c):
     d, _, it = c
@@ -126,7 +140,7 @@ def shortest_path(world: World, radius: float, nx: int, ny: int, cell: float):
   si, sj = _cell_of(s, nx, ny, cell)
   d0 = jnp.full((nx, ny), INF).at[si, sj].set(jnp.linalg.norm(pts[si, sj] - s))
   d0 = jnp.where(free, d0, INF)
-  d = distance_field(d0, free, cell)
+  d = distance_field(d0, free, cell, target=goal & free)
   reach_goal = jnp.where(goal & free, d, INF)
   best = jnp.min(reach_goal)
   start_free = free[si, sj]
@@ -143,8 +157,10 @@ def grid_path(world: World, radius: float, nx: int, ny: int, cell: float, num_po
   visits, ending at the goal point; the straight start -> goal line
   (evenly spaced) where no path exists."""
   pts, free, goal = _grid(world, radius, nx, ny, cell)
-  d = distance_field(jnp.where(goal & free, 0.0, INF), free, cell)
   si, sj = _cell_of(world.start[:2], nx, ny, cell)
+  # the descent from the start reads cells no farther than the start's own distance
+  d = distance_field(jnp.where(goal & free, 0.0, INF), free, cell,
+                     target=jnp.zeros((nx, ny), bool).at[si, sj].set(True))
   steps = nx + ny + max(nx, ny)       # >= any steepest descent that makes progress each step
   di = jnp.array([n[0] for n in NEIGHBOURS])
   dj = jnp.array([n[1] for n in NEIGHBOURS])

@@ -291,7 +291,7 @@ def shortest_path(cfg: MapConfig, world: World, robot_radius: float):
   inf = jnp.asarray(jnp.inf, f32)
   d0 = jnp.full((H, W), inf).at[si, sj].set(jnp.linalg.norm(pts[si, sj] - world.start[:2]))
   d0 = jnp.where(free, d0, inf)
-  dist = planning.distance_field(d0, free, res)
+  dist = planning.distance_field(d0, free, res, target=goal & free)
   best = jnp.min(jnp.where(goal & free, dist, inf))
   ok = jnp.isfinite(best) & free[si, sj]
   return ok, jnp.where(ok, best, inf).astype(f32)
