@@ -89,3 +89,29 @@ def small(argv: list[str]) -> list[str]:
   if argv[0] in ("export", "compare", "plot"):
     argv += ["--quiet"]
   return argv
+
+
+_DONE: dict[str, str] = {}   # a shrunk eval or sweep (its --out aside) -> where its run wrote
+
+
+def run_small(argv: list[str], main) -> int:
+  """`main(small(argv))`: a page's CLI command run at a test's size. An eval
+  or sweep that shrinks to a command this test process already ran (the
+  same parsed arguments, its --out aside; pages show the same evaluation at
+  64 and at 1,000 episodes) gets a copy of that run's output directory
+  instead: the same command writes the same records."""
+  import shutil
+  from eval import cli
+  args = small(argv)
+  if args[0] not in ("eval", "sweep") or "--out" not in args:
+    return main(args)
+  ns = vars(cli._parser().parse_args(args))
+  out = os.path.abspath(ns.pop("out"))
+  key = repr(sorted(ns.items()))
+  if key in _DONE and os.path.isdir(_DONE[key]) and not os.path.exists(out):
+    shutil.copytree(_DONE[key], out)
+    return 0
+  rc = main(args)
+  if rc == 0:
+    _DONE[key] = out
+  return rc

@@ -8,7 +8,9 @@ of a PPO policy the page trains first, and `python ...` lines (the doc
 tables' experiment scripts, the host-controller timing script) are parsed
 with their real argument parsers, not run, and so is a command that reads
 the output directory of one of those: an unknown flag or a bad choice
-still fails here. No page may hide a command outside a ```sh fence.
+still fails here. An eval or sweep that shrinks to one already run (a page
+showing the same evaluation at 64 and at 1,000 episodes) gets a copy of that
+run's directory (docs_commands.run_small). No page may hide a command outside a ```sh fence.
 """
 import glob
 import importlib.util
@@ -18,7 +20,7 @@ import shutil
 
 import pytest
 
-from docs_commands import ROOT, hidden_commands, page_commands, small
+from docs_commands import ROOT, hidden_commands, page_commands, run_small
 from eval import cli
 
 PAGES = sorted(os.path.basename(p) for p in glob.glob(os.path.join(ROOT, "docs", "*.md")))
@@ -74,5 +76,5 @@ def test_page_commands_run_as_written(page, tmp_path, monkeypatch, capsys):
       if "--out" in argv:
         not_run.add(argv[argv.index("--out") + 1])
       continue
-    rc = cli.main(small(argv))
+    rc = run_small(argv, cli.main)
     assert rc == 0, (page, argv, capsys.readouterr().err)

@@ -15,8 +15,7 @@ import os
 
 import pytest
 
-from docs_commands import ROOT, page_commands
-from docs_commands import small as _small
+from docs_commands import ROOT, page_commands, run_small
 from eval import cli
 
 OWN_TESTS = ("bench", "train", "leaderboard", "arm", "tune")
@@ -47,7 +46,7 @@ def test_readme_commands_run_as_written(tmp_path, monkeypatch, capsys):
       continue   # needs the trained policy of the train line (tests/test_learned.py)
     if argv[0] == "report" and not os.path.isdir(argv[1]):
       argv = ["report", "results/sm"]        # the leaderboard it names is not run here
-    rc = cli.main(_small(argv))
+    rc = run_small(argv, cli.main)
     assert rc == 0, (argv, capsys.readouterr().err)
     ran.append(argv[0])
   assert {"eval", "compare", "sweep", "plot", "export", "keys", "report"} <= set(ran)
