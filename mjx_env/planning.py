@@ -19,6 +19,7 @@ robot's diameter may be misjudged).
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 
@@ -30,6 +31,21 @@ from mjx_env.world import World
 
 INF = jnp.inf
 PLAN_CELL = 0.05   # [m] grid of the global plan and of solvability
+# Read when a program is traced: False gives the relaxation of the build
+# before 8d6d6bf (every field to convergence, its target ignored; shifts by
+# roll and overwrite), the baseline eval/experiments/planning_cost.py times.
+CURRENT_RELAXATION = True
+
+
+@contextlib.contextmanager
+def previous_relaxation():
+  """Programs traced inside relax as the previous build did (same values)."""
+  global CURRENT_RELAXATION
+  old, CURRENT_RELAXATION = CURRENT_RELAXATION, False
+  try:
+    yield
+  finally:
+    CURRENT_RELAXATION = old
 
 
 def arena_extent(scenario_config):
@@ -74,8 +90,17 @@ def shift(a, di, dj, fill):
   """a moved by (di, dj) cells along its first two axes, `fill` shifted in
   (one pad with a negative edge: no copy of the whole array per edge)."""
   a = jnp.asarray(a)
+  if not CURRENT_RELAXATION:
+    return _shift_by_roll(a, di, dj, fill)
   cfg = [(di, -di, 0), (dj, -dj, 0)] + [(0, 0, 0)] * (a.ndim - 2)
   return jax.lax.pad(a, jnp.asarray(fill, a.dtype), cfg)
+
+
+def _shift_by_roll(a, di, dj, fill):
+  """shift as the previous build computed it (the same values)."""
+  a = jnp.roll(a, (di, dj), (0, 1))
+  a = a.at[:di].set(fill) if di > 0 else a.at[di:].set(fill) if di < 0 else a
+  return a.at[:, :dj].set(fill) if dj > 0 else a.at[:, dj:].set(fill) if dj < 0 else a
 
 
 NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))
@@ -106,12 +131,14 @@ def distance_field(d0, free, cell: float, target=None):
     best = d
     for di, dj in NEIGHBOURS[:4]:
       best = jnp.minimum(best, shift(d, di, dj, INF) + h)
-    for (di, dj), side in zip(NEIGHBOURS[4:], sides):
+    now = sides if CURRENT_RELAXATION else [   # the previous build: every sweep
+        shift(free, di, 0, False) & shift(free, 0, dj, False) for di, dj in NEIGHBOURS[4:]]
+    for (di, dj), side in zip(NEIGHBOURS[4:], now):
       best = jnp.minimum(best, jnp.where(side, shift(d, di, dj, INF) + hd, INF))
     return jnp.where(free, best, INF)
 
   def settled(d, it):
-    if target is None:
+    if target is None or not CURRENT_RELAXATION:
       return jnp.asarray(False)
     near = jnp.min(jnp.where(target, d, INF))
     k = it.astype(jnp.float32)

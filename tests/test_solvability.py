@@ -89,6 +89,10 @@ def test_relaxation_stops_at_the_target_with_the_converged_distances():
     free[seeds[:, 0], seeds[:, 1]] = True
     d0 = jnp.full(free.shape, jnp.inf).at[seeds[:, 0], seeds[:, 1]].set(rng.uniform(0, 0.6, 4).astype(np.float32))
     full = np.asarray(field(d0, jnp.asarray(free), cell=0.05))
+    if trial == 0:   # the previous build's relaxation (planning_cost's baseline) gives the same field
+      with solvability.previous_relaxation():
+        before = jax.jit(solvability.distance_field, static_argnames="cell")(d0, jnp.asarray(free), cell=0.05)
+      np.testing.assert_array_equal(np.asarray(before), full)
     reached = np.argwhere(np.isfinite(full))
     i, j = reached[rng.integers(len(reached))]
     target = jnp.zeros(free.shape, bool).at[i, j].set(True)

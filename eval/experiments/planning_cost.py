@@ -1,0 +1,116 @@
+"""Wall time of the grid planning programs (solvability's shortest path and
+the worlds-and-plans prelude, whose global plan path-following controllers
+use): the relaxation as it is (stopped once the distance asked for is
+final, shifts by one pad, the diagonal masks outside the loop) against the
+previous build's (to convergence, shifts by roll and overwrite), on the
+same worlds in the same run, with every output compared bitwise.
+
+  .venv/bin/python -m eval.experiments.planning_cost [--worlds 16] [--repeats 3] [--out FILE.json]
+
+One row per (scenario, program): milliseconds per batch of --worlds worlds
+(median of --repeats timed calls after a compile-and-warm-up call) for both
+forms, their ratio, and whether every output is bitwise the same.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from eval.output import results
+from eval.pipeline import envs, rollout
+from eval.pipeline import spec as config_lib
+from mjx_env import planning
+
+# (label, scenario, controller, --set overrides, programs); dwa follows a
+# grid plan on clutter and corner (BARN's plan is its reference path, a
+# map's its own hook: no grid there)
+BOTH = ("solvability", "worlds and plans")
+CASES = (("clutter", "clutter", "dwa", (), BOTH), ("corner", "corner", "dwa", (), BOTH),
+         ("barn", "barn", "state_machine", (), ("solvability",)),
+         ("map turtlebot3_world", "map", "state_machine", ("scenario.map=turtlebot3_world",), ("solvability",)),
+         ("map depot", "map", "state_machine", ("scenario.map=depot",), ("solvability",)))
+
+
+def _programs(spec):
+  """{name: jitted fn(worlds, keys, eps)} of the case's planning programs."""
+  env = envs.env_for(spec)
+  out = {}
+  fns = envs.solver_for(env, spec.scenario_config)
+  if fns is not None:
+    of_worlds = fns[1]
+    out["solvability"] = lambda worlds, keys, eps: of_worlds(worlds, spec.scenario_config)
+  prelude = envs.prelude(env)
+  out["worlds and plans"] = lambda worlds, keys, eps: prelude(keys, eps, spec.scenario_config)
+  return env, out
+
+
+def _fingerprint(tree) -> str:
+  return hashlib.sha1(b"".join(np.asarray(x).tobytes() for x in jax.tree.leaves(tree))).hexdigest()
+
+
+def _time(fn, args, repeats: int):
+  out = jax.block_until_ready(fn(*args))          # compile + warm-up
+  times = []
+  for _ in range(repeats):
+    t = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    times.append(time.perf_counter() - t)
+  return 1e3 * statistics.median(times), _fingerprint(out)
+
+
+def run(worlds: int, repeats: int) -> list[dict]:
+  rows = []
+  for label, scenario, policy, sets, names in CASES:
+    spec = config_lib.resolve(scenario, policy, None, list(sets) + ["env.backend=planar"])
+    eps = np.arange(worlds)
+    keys = rollout.episode_keys(0, eps)
+    eps_j = jnp.asarray(eps, jnp.int32)
+    w, _ = envs.prelude(envs.env_for(spec))(keys, eps_j, spec.scenario_config)
+    timed = {}
+    for form in ("previous", "current"):
+      jax.clear_caches()            # each form traces (and compiles) its own programs
+      env, progs = _programs(spec)
+      with planning.previous_relaxation() if form == "previous" else contextlib.nullcontext():
+        for name in names:
+          fn = progs[name]
+          timed[(name, form)] = _time(jax.jit(fn), (w, keys, eps_j), repeats)
+    for name in dict.fromkeys(n for n, _ in timed):
+      full, fast = timed[(name, "previous")], timed[(name, "current")]
+      rows.append({"case": label, "program": name, "worlds": worlds, "ms_previous": full[0],
+                   "ms_current": fast[0], "speedup": full[0] / fast[0], "bitwise_same": full[1] == fast[1]})
+      r = rows[-1]
+      print(f"{label:22s} {name:17s} {r['ms_previous']:9.1f} ms {r['ms_current']:9.1f} ms "
+            f"{r['speedup']:5.2f}x  same: {r['bitwise_same']}", flush=True)
+  return rows
+
+
+def parser() -> argparse.ArgumentParser:
+  ap = argparse.ArgumentParser(prog="python -m eval.experiments.planning_cost")
+  ap.add_argument("--worlds", type=int, default=16)
+  ap.add_argument("--repeats", type=int, default=3)
+  ap.add_argument("--out", default=None, help="JSON file for the rows, with versions and device")
+  return ap
+
+
+def main(argv=None) -> int:
+  a = parser().parse_args(argv)
+  if a.worlds < 1 or a.repeats < 1:
+    print("error: --worlds and --repeats must be >= 1", file=sys.stderr)
+    return 2
+  print(f"{'case':22s} {'program':17s} {'previous':>12s} {'current':>12s} speedup", flush=True)
+  rows = run(a.worlds, a.repeats)
+  if a.out:
+    results.write_json(a.out, {"rows": rows, "device": str(jax.devices()[0]), "versions": results.versions()})
+  return 0 if all(r["bitwise_same"] for r in rows) else 1
+
+
+if __name__ == "__main__":
+  sys.exit(main())
