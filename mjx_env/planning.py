@@ -39,7 +39,9 @@ CURRENT_RELAXATION = True
 
 @contextlib.contextmanager
 def previous_relaxation():
-  """Programs traced inside relax as the previous build did (same values)."""
+  """Programs traced inside relax as the previous build did (same values).
+  A function jax has already traced keeps its form: clear jax's caches
+  (jax.clear_caches()) before tracing it here."""
   global CURRENT_RELAXATION
   old, CURRENT_RELAXATION = CURRENT_RELAXATION, False
   try:
