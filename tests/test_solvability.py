@@ -91,7 +91,8 @@ def test_relaxation_stops_at_the_target_with_the_converged_distances():
     full = np.asarray(field(d0, jnp.asarray(free), cell=0.05))
     if trial == 0:   # the previous build's relaxation (planning_cost's baseline) gives the same field
       with solvability.previous_relaxation():
-        before = jax.jit(solvability.distance_field, static_argnames="cell")(d0, jnp.asarray(free), cell=0.05)
+        # a function of its own, so that jax traces it here, not reusing field's trace
+        before = jax.jit(lambda d, f: solvability.distance_field(d, f, 0.05))(d0, jnp.asarray(free))
       np.testing.assert_array_equal(np.asarray(before), full)
     reached = np.argwhere(np.isfinite(full))
     i, j = reached[rng.integers(len(reached))]
