@@ -40,7 +40,7 @@ CASES = (("clutter", "clutter", "dwa", (), BOTH), ("corner", "corner", "dwa", ()
 
 
 def _programs(spec):
-  """{name: jitted fn(worlds, keys, eps)} of the case's planning programs."""
+  """{name: fn(worlds, keys, eps)} of the case's planning programs."""
   env = envs.env_for(spec)
   out = {}
   fns = envs.solver_for(env, spec.scenario_config)
@@ -49,7 +49,7 @@ def _programs(spec):
     out["solvability"] = lambda worlds, keys, eps: of_worlds(worlds, spec.scenario_config)
   prelude = envs.prelude(env)
   out["worlds and plans"] = lambda worlds, keys, eps: prelude(keys, eps, spec.scenario_config)
-  return env, out
+  return out
 
 
 def _fingerprint(tree) -> str:
@@ -77,7 +77,7 @@ def run(worlds: int, repeats: int) -> list[dict]:
     timed = {}
     for form in ("previous", "current"):
       jax.clear_caches()            # each form traces (and compiles) its own programs
-      env, progs = _programs(spec)
+      progs = _programs(spec)
       with planning.previous_relaxation() if form == "previous" else contextlib.nullcontext():
         for name in names:
           fn = progs[name]
