@@ -19,7 +19,7 @@ from mjx_env.struct import ConfigError
 from policies import lidar_regions, primitives, reactive, rosbot_ranges, state_machine, subsumption
 from policies import bug2, dwa, potential_field, vfh
 from policies import loading
-from policies.base import Policy
+from policies.base import Policy, fixed_sum
 
 _REGISTRY: dict[str, Policy] = {
     p.name: p for p in (state_machine.POLICY, reactive.POLICY, rosbot_ranges.POLICY,
@@ -60,4 +60,4 @@ def get(name: str) -> Policy:
   return _REGISTRY[name]
 
 
-__all__ = ["Policy", "get", "names", "register"]
+__all__ = ["Policy", "fixed_sum", "get", "names", "register"]

@@ -53,5 +53,28 @@ class Policy:
       loading.check_traceable(self, params, robot)   # init/act shapes by jax.eval_shape
 
 
+def fixed_sum(x: jax.Array, axis: int = -1) -> jax.Array:
+  """Sum along `axis` in one fixed order, whatever the batch around it:
+  zero-padded to a power of two, then halved (x[:h] + x[h:]) until one
+  element is left. jnp.sum leaves the order to XLA, and XLA:CPU's
+  vectorised reduction (YNNPACK) picks it by the shape of the whole batch,
+  so under vmap a sum over a scan's rays rounds differently in a batch of 8
+  and of 16 (by about 1 ulp), and an episode would not be bitwise the same
+  at every --batch-size. Elementwise adds of slices are not reordered. A
+  controller that sums more than two numbers into a command uses this
+  (potential_field's repulsion); a min, max or a sum of two is exact in any
+  order. Pairwise halving is also the more accurate order: error O(log n)."""
+  x = jnp.moveaxis(jnp.asarray(x), axis, -1)
+  n = x.shape[-1]
+  if n == 0:
+    return jnp.zeros(x.shape[:-1], x.dtype)
+  width = 1 << (n - 1).bit_length()
+  x = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, width - n)])
+  while x.shape[-1] > 1:
+    h = x.shape[-1] // 2
+    x = x[..., :h] + x[..., h:]
+  return x[..., 0]
+
+
 def twist(v, w) -> jax.Array:
   return jnp.stack([jnp.asarray(v, jnp.float32), jnp.asarray(w, jnp.float32)])

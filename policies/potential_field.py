@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_env import struct
-from policies.base import Policy, twist
+from policies.base import Policy, fixed_sum, twist
 
 P = struct.param
 
@@ -95,7 +95,8 @@ def forces(params: Params, obs) -> tuple[jax.Array, jax.Array]:
   rho = jnp.where(inside, rho, p.rho_0)
   weight = obs.scan.angle_increment / (2.0 * math.pi / 360.0)
   mag = jnp.where(inside, weight * p.eta * (1.0 / rho - 1.0 / p.rho_0) / rho ** 2, 0.0)
-  f_rep = -jnp.stack([jnp.sum(mag * jnp.cos(ang)), jnp.sum(mag * jnp.sin(ang))])
+  # fixed_sum, not jnp.sum: the same rounding at every batch size (policies.base.fixed_sum)
+  f_rep = -jnp.stack([fixed_sum(mag * jnp.cos(ang)), fixed_sum(mag * jnp.sin(ang))])
   return f_att, f_rep
 
 

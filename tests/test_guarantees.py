@@ -17,7 +17,9 @@ from eval.stats import metrics
 from eval.output import results
 from eval.pipeline import rollout
 from mjx_env import scenarios
+from mjx_env.observation import Observation
 from mjx_env.outcomes import NUMERICAL_FAILURE, OUTCOMES
+from mjx_env.sensors import LaserScan
 
 HASHES = os.path.join(os.path.dirname(__file__), "data", "world_hashes.json")
 SHORT = ["time_limit=3"]
@@ -56,6 +58,48 @@ def test_batch_size_independence(short_spec, planar_spec):
   _same(p8, p3)
   _same(p8, {k: v[:7] for k, v in big.items()})
   assert sum(metrics.outcome_counts(big["outcome"]).values()) == 1024
+
+
+SHIPPED = policies.names() + ("subsumption(state_machine)", "ppo:assets/policies/ppo_clutter")
+
+
+def _observations(robot, n: int, path_points: int) -> Observation:
+  """n different observations in the robot's layout: each row's nearest
+  return 0.1-1.5 m away and the rest up to 4 m beyond, a fifth of the rays
+  missing, random odometry, goal, twist and plan."""
+  ks = jax.random.split(jax.random.PRNGKey(5), 7)
+  rays = robot.lidar.num_rays
+  ranges = jnp.where(jax.random.uniform(ks[0], (n, rays)) < 0.2, jnp.inf,
+                     jax.random.uniform(ks[1], (n, 1), minval=0.1, maxval=1.5)
+                     + jax.random.uniform(ks[1], (n, rays), maxval=4.0) ** 2)
+  scan = LaserScan(ranges=ranges, angle_min=robot.lidar.angle_min, angle_increment=robot.lidar.angle_increment,
+                   range_min=robot.lidar.range_min, range_max=robot.lidar.range_max)
+  goal = jax.random.normal(ks[2], (n, 2)) * 3.0
+  path = jnp.linspace(0.0, 1.0, max(path_points, 1))[None, :path_points, None] * goal[:, None, :]
+  return Observation(scan=scan, ranges=jax.random.uniform(ks[3], (n, robot.num_ranges), minval=0.05, maxval=2.0),
+                     imu_yaw=jnp.zeros(n), odom=jax.random.normal(ks[4], (n, 3)) * 0.5,
+                     odom_distance=jnp.zeros(n), goal=goal,
+                     twist=jax.random.uniform(ks[5], (n, 2), minval=-1.0) * jnp.array([0.22, 2.84]),
+                     time=jnp.zeros(n), path=path + 0.05 * jax.random.normal(ks[6], path.shape),
+                     goal_is_line=jnp.zeros(n, bool))
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_every_shipped_controller_acts_alike_at_every_batch_size(name):
+  """A controller's command for one observation is bitwise the same in a
+  batch of 8 and of 64. XLA:CPU picks a reduction's order by the batch's
+  shape, so a plain jnp.sum over the scan breaks this (potential_field did
+  before policies.fixed_sum: 7 of 8 clutter episodes drifted by step 25)."""
+  pol = policies.get(name)
+  robot = mjx_env.robots.get("rosbot2" if pol.needs_ranges else "turtlebot3_burger")
+  params = pol.default_params(robot)
+  obs = _observations(robot, 64, config_lib.PLAN_POINTS if pol.needs_path else 0)
+  act = jax.jit(jax.vmap(lambda o: pol.act(params, pol.init(params), o)))
+  small, big = act(jax.tree.map(lambda x: x[:8], obs)), act(obs)
+  for a, b in zip(jax.tree.leaves(small), jax.tree.leaves(big)):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[:8])
+  if not name.endswith("primitives"):   # the primitives are open loop: time alone sets the command
+    assert len({tuple(r) for r in np.asarray(big[0]).tolist()}) >= 4   # the observations do steer it
 
 
 def test_nearby_episode_counts_share_one_program(planar_spec):

@@ -147,6 +147,24 @@ def test_bad_params_one_line(sets, field):
   assert field in str(e.value) and "\n" not in str(e.value)
 
 
+def test_fixed_sum_is_the_sum_in_one_order_for_any_length_and_axis():
+  """policies.fixed_sum, the repulsion's sum: exact on integers for lengths
+  that are and are not powers of two (and 0 and 1), along any axis, and in
+  its documented order, halving: x[i] + x[i + h] first (a fixed order is
+  what keeps a batch of 8 and of 64 bitwise alike, test_guarantees)."""
+  for n in (0, 1, 2, 3, 7, 8, 9, 360, 1081):
+    x = jnp.arange(n, dtype=jnp.float32)
+    assert float(policies.fixed_sum(x)) == n * (n - 1) / 2
+  m = jnp.arange(24, dtype=jnp.float32).reshape(2, 3, 4)
+  for axis in (0, 1, 2, -1):
+    np.testing.assert_array_equal(np.asarray(policies.fixed_sum(m, axis)), np.asarray(m).sum(axis))
+  big = 2.0 ** 24
+  # (0 + big) + (1 - big) = 1, where left to right ((0 + 1) + big) - big = 0
+  x = jnp.array([0.0, 1.0, big, -big], jnp.float32)
+  assert float(policies.fixed_sum(x)) == 1.0
+  assert float(((x[0] + x[1]) + x[2]) + x[3]) == 0.0
+
+
 def test_registered():
   assert policies.get("potential_field") is pf.POLICY
 
