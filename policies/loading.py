@@ -225,6 +225,61 @@ def _where(e: BaseException, policy: Policy) -> str:
   return f" at {os.path.basename(src)}:{frames[-1].lineno}" if frames else ""
 
 
+def _subjaxprs(eqn):
+  for v in eqn.params.values():
+    for x in (v if isinstance(v, (tuple, list)) else (v,)):
+      if hasattr(x, "eqns"):
+        yield x
+      elif hasattr(x, "jaxpr") and hasattr(x.jaxpr, "eqns"):
+        yield x.jaxpr
+
+
+def _float_sums(jaxpr) -> list[int]:
+  """Sizes of the float additions over more than two numbers whose order XLA
+  chooses: reduce_sum (jnp.sum, mean, norm), cumsum, and dot_general's
+  contraction (jnp.dot, @), in jaxpr and the jaxprs inside it."""
+  sizes = []
+  for eqn in jaxpr.eqns:
+    name, x = eqn.primitive.name, (eqn.invars[0].aval if eqn.invars else None)
+    if x is not None and hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.floating):
+      if name == "reduce_sum":
+        axes = eqn.params["axes"]
+      elif name == "cumsum":
+        axes = (eqn.params["axis"],)
+      elif name == "dot_general":
+        axes = eqn.params["dimension_numbers"][0][0]
+      else:
+        axes = None
+      if axes is not None:
+        n = int(np.prod([x.shape[a] for a in axes])) if axes else 1
+        if n > 2:
+          sizes.append(n)
+    for sub in _subjaxprs(eqn):
+      sizes += _float_sums(sub)
+  return sizes
+
+
+def order_dependent_sums(policy: Policy, params, robot: RobotSpec) -> str | None:
+  """One line if act adds up more than two floats in an order XLA picks
+  (jnp.sum, mean, dot, ...), else None. XLA:CPU chooses that order by the
+  whole batch's shape, so such a controller's episodes can round
+  differently at another --batch-size (README, "Batch-size independence");
+  policies.fixed_sum adds in one order. Found by tracing act on an abstract
+  observation (jax.make_jaxpr: no compile)."""
+  try:
+    mem = jax.eval_shape(policy.init, params)
+    jaxpr = jax.make_jaxpr(policy.act)(params, mem, abstract_observation(robot))
+  except Exception:     # check_traceable reports what cannot be traced
+    return None
+  sizes = _float_sums(jaxpr.jaxpr)
+  if not sizes:
+    return None
+  return (f"policy={policy.name}: act adds up floats in an order XLA chooses (jnp.sum, mean or dot over "
+          f"{max(sizes)} values; {len(sizes)} such sum{'s' if len(sizes) > 1 else ''}), which can round "
+          "differently at another --batch-size; policies.fixed_sum adds in one order "
+          "(docs/your_controller.md)")
+
+
 def check_traceable(policy: Policy, params, robot: RobotSpec) -> None:
   """Abstract trace of init and act (jax.eval_shape: no compile, no FLOPs).
   Raises ConfigError (one line) if either cannot be traced, the twist is not

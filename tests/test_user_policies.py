@@ -80,6 +80,43 @@ def test_load_from_file_registers_under_spelling(tmp_path):
   assert spec.policy == name and spec.params.speed == 0.2
 
 
+SUMS = GOOD.replace("""def act(params, memory, obs):
+  return twist(params.speed, params.turn), memory + 1""", """import jax
+from policies import fixed_sum
+MODE = "MODE_HERE"
+
+def act(params, memory, obs):
+  r = jnp.minimum(obs.scan.ranges, 3.5)
+  if MODE == "sum":
+    w = jnp.sum(r) * 1e-3
+  elif MODE == "dot_in_cond":     # inside a lax.cond: found in the sub-jaxpr
+    w = jax.lax.cond(obs.time > 1.0, lambda: jnp.dot(r[:3], obs.odom), lambda: 0.0)
+  else:                            # fixed_sum, and sums the order of which cannot matter
+    w = fixed_sum(r) * 1e-3 + jnp.sum(obs.goal) + jnp.sum(r < 1.0)
+  return twist(params.speed, w), memory + 1""")
+
+
+@pytest.mark.parametrize("mode, flagged", [("sum", "over 360 values; 1 such sum"),
+                                           ("dot_in_cond", "over 3 values; 1 such sum"), ("fixed", None)])
+def test_a_float_sum_in_an_order_xla_picks_is_a_warning(tmp_path, mode, flagged):
+  """A loaded controller that adds more than two floats with jnp.sum / mean /
+  dot (XLA orders them by the batch's shape: the record may depend on
+  --batch-size) gets one line in the run's warnings; fixed_sum, a sum of two
+  and an integer count do not. Found by make_jaxpr, no compile."""
+  from eval.pipeline import evaluation
+  name = _write(tmp_path, f"sums_{mode}.py", SUMS.replace("MODE_HERE", mode)) + ":POLICY"
+  spec = spec_lib.resolve("clutter", name, sets=["env.backend=planar"])
+  line = loading.order_dependent_sums(policies.get(name), spec.params, robots.get(spec.robot))
+  if flagged is None:
+    assert line is None
+  else:
+    assert line.startswith(f"policy={name}: act adds up floats in an order XLA chooses") and flagged in line
+    assert "policies.fixed_sum" in line
+  rec = {k: np.zeros(2) for k in ("start_x", "start_y")} | {"goal_x": np.full(2, 2.0), "goal_y": np.zeros(2),
+                                                            "num_obstacles": np.full(2, 9)}
+  assert (line in evaluation.warnings(spec, rec)) if line else not evaluation.warnings(spec, rec)
+
+
 def test_load_from_module_and_factory(tmp_path, monkeypatch):
   _write(tmp_path, "userpol_mod_x1.py", GOOD)
   monkeypatch.syspath_prepend(str(tmp_path))

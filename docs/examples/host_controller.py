@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_env import struct
-from policies.base import Policy, twist
+from policies.base import Policy, fixed_sum, twist
 from policies.host import host_policy
 
 P = struct.param
@@ -99,8 +99,8 @@ def _act(p: Params, side, obs):
   phi_g = jnp.arctan2(-jnp.sin(yaw) * dx + jnp.cos(yaw) * dy, jnp.cos(yaw) * dx + jnp.sin(yaw) * dy)
   d_front = jnp.min(jnp.where(jnp.abs(phi) < p.front, r, jnp.inf)) - p.r_robot
   lm, rm = (phi > 0) & (phi < math.pi / 2), (phi < 0) & (phi > -math.pi / 2)
-  left = jnp.sum(jnp.where(lm, r, 0.0)) / jnp.sum(lm)
-  right = jnp.sum(jnp.where(rm, r, 0.0)) / jnp.sum(rm)
+  left = fixed_sum(jnp.where(lm, r, 0.0)) / jnp.sum(lm)   # fixed_sum: the same bits at every batch size
+  right = fixed_sum(jnp.where(rm, r, 0.0)) / jnp.sum(rm)
   avoid = d_front < p.r_safe
   pick = jnp.where(left > right, 1, -1)
   side_n = jnp.where(avoid, jnp.where(side == 0, pick, side), 0).astype(jnp.int32)

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import policies
 from eval.output import results
 from eval.output.results import versions
 from eval.pipeline import distributed, envs, rollout
@@ -304,6 +305,12 @@ def warnings(spec: config_lib.RunSpec, rec: dict) -> list[str]:
       and int(np.max(rec["num_obstacles"])) <= 4):
     out.append(f"no world of scenario {spec.scenario} has an obstacle besides the 4 arena walls "
                "(check scenario.keep_clear and the obstacle counts)")
+  pol = policies.get(spec.policy)
+  if pol.trace_check:   # a controller of the user's (the shipped ones are tested at batch 8 and 64)
+    from policies import loading
+    line = loading.order_dependent_sums(pol, spec.params, robot)
+    if line:
+      out.append(line)
   return out
 
 
