@@ -18,7 +18,8 @@ partial field of view is handled):
               returns with rho_j < rho_0 (Khatib's FIRAS force), u_j =
               -(cos phi_j, sin phi_j) pointing from the return to the robot,
               w = angle_increment / (2 pi / 360) (returns per degree of
-              scan, so eta means the same for a 360-ray and a 720-ray scan)
+              scan, so eta means the same for a 360-ray and a 720-ray scan);
+              the sum is policies.fixed_sum, one order at every batch size
   F = F_att + F_rep, heading error e = atan2(F_y, F_x) (0 when F = 0)
   command     w = clip(k_w e, -w_max, w_max),
               v = v_max max(0, 1 - |e| / e_stop) min(1, |F| / f_full)
