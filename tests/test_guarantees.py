@@ -67,11 +67,11 @@ def _observations(robot, n: int, path_points: int) -> Observation:
   """n different observations in the robot's layout: each row's nearest
   return 0.1-1.5 m away and the rest up to 4 m beyond, a fifth of the rays
   missing, random odometry, goal, twist and plan."""
-  ks = jax.random.split(jax.random.PRNGKey(5), 7)
+  ks = jax.random.split(jax.random.PRNGKey(5), 8)
   rays = robot.lidar.num_rays
   ranges = jnp.where(jax.random.uniform(ks[0], (n, rays)) < 0.2, jnp.inf,
                      jax.random.uniform(ks[1], (n, 1), minval=0.1, maxval=1.5)
-                     + jax.random.uniform(ks[1], (n, rays), maxval=4.0) ** 2)
+                     + jax.random.uniform(ks[7], (n, rays), maxval=4.0) ** 2)
   scan = LaserScan(ranges=ranges, angle_min=robot.lidar.angle_min, angle_increment=robot.lidar.angle_increment,
                    range_min=robot.lidar.range_min, range_max=robot.lidar.range_max)
   goal = jax.random.normal(ks[2], (n, 2)) * 3.0
@@ -87,7 +87,7 @@ def _observations(robot, n: int, path_points: int) -> Observation:
 @pytest.mark.parametrize("name", SHIPPED)
 def test_every_shipped_controller_acts_alike_at_every_batch_size(name):
   """A controller's command for one observation is bitwise the same in a
-  batch of 8 and of 64. XLA:CPU picks a reduction's order by the batch's
+  batch of 8 and of 64 (all 64 observations compared). XLA:CPU picks a reduction's order by the batch's
   shape, so a plain jnp.sum over the scan breaks this (potential_field did
   before policies.fixed_sum: 7 of 8 clutter episodes drifted by step 25)."""
   pol = policies.get(name)
@@ -95,9 +95,11 @@ def test_every_shipped_controller_acts_alike_at_every_batch_size(name):
   params = pol.default_params(robot)
   obs = _observations(robot, 64, config_lib.PLAN_POINTS if pol.needs_path else 0)
   act = jax.jit(jax.vmap(lambda o: pol.act(params, pol.init(params), o)))
-  small, big = act(jax.tree.map(lambda x: x[:8], obs)), act(obs)
-  for a, b in zip(jax.tree.leaves(small), jax.tree.leaves(big)):
-    np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[:8])
+  big = act(obs)
+  for i in range(0, 64, 8):   # all 64 rows in batches of 8: one program of each size
+    small = act(jax.tree.map(lambda x: x[i:i + 8], obs))
+    for a, b in zip(jax.tree.leaves(small), jax.tree.leaves(big)):
+      np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[i:i + 8])
   if not name.endswith("primitives"):   # the primitives are open loop: time alone sets the command
     assert len({tuple(r) for r in np.asarray(big[0]).tolist()}) >= 4   # the observations do steer it
 
