@@ -7,6 +7,10 @@ import io as _io
 with _contextlib.redirect_stdout(_io.StringIO()):
   from mujoco import mjx as _mjx  # noqa: F401
 
+from mjx_env import cpu_threefry as _cpu_threefry  # noqa: E402
+
+_cpu_threefry.install()   # every random bit as jax draws it, compiled faster on CPU (cpu_threefry.py)
+
 from mjx_env.env import EnvConfig, NavEnv, RewardWeights, SimState, make, world_key  # noqa: E402
 from mjx_env.episode import Episode  # noqa: E402
 from mjx_env.observation import Observation  # noqa: E402
