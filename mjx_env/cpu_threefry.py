@@ -2,34 +2,58 @@
 
 jax lowers the `threefry2x32` primitive on CPU as a rolled loop (a
 while_loop of five iterations, four rounds each), so that every draw site in
-a program becomes a loop of its own. XLA:CPU compiles each such loop
-separately, about half a second per draw site on this project's machines; a
-world generator has a dozen draw sites (`clutter`'s: split, start, goal,
-yaw, counts, sizes, yaws, placement), and its worlds are generated in the
-prelude and again in the solvability program. On GPU jax already lowers it
-unrolled (or to a kernel of its own), and this module leaves GPU alone.
+a batched program becomes a loop of its own, which XLA:CPU compiles
+separately: about half a second per site on this project's machines. A world
+generator has a dozen sites (`clutter`'s: split, start, goal, yaw, counts,
+sizes, yaws, placement), and its worlds are generated in the prelude and
+again in the solvability program. On GPU jax already lowers the hash
+unrolled (or to a kernel of its own); this module leaves GPU alone.
 
 `install()` registers, for the CPU platform only, the same 20 rounds
-unrolled: the same uint32 additions, rotations and exclusive ors, so every
-random bit is the same (tests/test_cpu_threefry.py: Random123's known
-answers, and jax's own rolled lowering on random inputs), while programs
-with many draw sites compile in a fraction of the time and run faster too
-(`python -m eval.experiments.cpu_threefry`, BENCHMARKS.md). `import mjx_env`
-calls it. `BATCHNAV_CPU_THREEFRY=jax` in the environment keeps jax's own
-lowering instead (the benchmark's baseline, and an escape hatch should a
-later jax change the primitive).
+unrolled for draws of `SMALL` (8) numbers or more: the same uint32
+additions, rotations and exclusive ors, so every random bit is the same
+(tests/test_cpu_threefry.py: Random123's known answers, and jax's own
+lowering on random inputs). A draw of fewer numbers (a key derived from a key
+in an unbatched program: `env.reset` of one world) keeps the rolled loop:
+XLA:CPU fuses a chain of such tiny hashes into every consumer, and LLVM
+compiles those fused kernels, unrolled, several times slower. Compiling
+clutter's world generation on one core: one world 2.0 s with jax's
+lowering, 18 s with every draw unrolled, 2.2 s as installed; 8 and 64
+worlds 4.5 and 7.8 s with jax's, 1.5 and 1.8 s as installed.
+`python -m eval.experiments.cpu_threefry` measures whole evaluations
+(BENCHMARKS.md). `import mjx_env` calls `install()`;
+`BATCHNAV_CPU_THREEFRY=jax` in the environment keeps jax's own lowering
+instead (the benchmark's baseline, and an escape hatch should a later jax
+change the primitive).
 """
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
 
 MODES = ("unrolled", "jax")
 ENV = "BATCHNAV_CPU_THREEFRY"
+SMALL = 8   # draws of fewer numbers than this keep the rolled loop
 _ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
 _PARITY = np.uint32(0x1BD11BDA)   # Threefry's key-schedule constant
 _installed: str | None = None
+
+
+def _start(k1, k2, x1, x2):
+  import jax.numpy as jnp
+  shape = jnp.broadcast_shapes(*(jnp.shape(a) for a in (k1, k2, x1, x2)))
+  u32 = lambda v: jnp.asarray(v, jnp.uint32)   # noqa: E731
+  ks = (u32(k1), u32(k2), u32(k1) ^ u32(k2) ^ _PARITY)
+  return shape, ks, u32(x1) + ks[0], u32(x2) + ks[1]
+
+
+def _round(a, b, r):
+  from jax import lax
+  a = a + b
+  b = lax.shift_left(b, r) | lax.shift_right_logical(b, np.uint32(32) - r)
+  return a, a ^ b
 
 
 def threefry2x32(k1, k2, x1, x2):
@@ -38,21 +62,32 @@ def threefry2x32(k1, k2, x1, x2):
   uint32 and broadcast together. The rounds and key schedule of jax's
   `threefry2x32` primitive, in the same order."""
   import jax.numpy as jnp
-  from jax import lax
-
-  shape = jnp.broadcast_shapes(*(jnp.shape(a) for a in (k1, k2, x1, x2)))
-  u32 = lambda v: jnp.asarray(v, jnp.uint32)   # noqa: E731
-  ks = (u32(k1), u32(k2), u32(k1) ^ u32(k2) ^ _PARITY)
-  a = u32(x1) + ks[0]
-  b = u32(x2) + ks[1]
+  shape, ks, a, b = _start(k1, k2, x1, x2)
   for i in range(5):
     for r in _ROTATIONS[i % 2]:
-      a = a + b
-      b = lax.shift_left(b, np.uint32(r)) | lax.shift_right_logical(b, np.uint32(32 - r))
-      b = a ^ b
+      a, b = _round(a, b, np.uint32(r))
     a = a + ks[(i + 1) % 3]
     b = b + ks[(i + 2) % 3] + np.uint32(i + 1)
   return jnp.broadcast_to(a, shape), jnp.broadcast_to(b, shape)
+
+
+def threefry2x32_rolled(k1, k2, x1, x2):
+  """The same hash as a loop of five iterations of four rounds, the form
+  jax gives it on CPU (`threefry2x32` unrolls it)."""
+  import jax
+  import jax.numpy as jnp
+  shape, ks, a, b = _start(k1, k2, x1, x2)
+  rotations = jnp.asarray(_ROTATIONS, jnp.uint32)
+
+  def body(i, c):
+    a, b, k0, k1, k2 = c        # the key words rotated by i
+    rot = rotations[i % 2]
+    for j in range(4):
+      a, b = _round(a, b, rot[j])
+    return a + k1, b + k2 + (i + 1).astype(jnp.uint32), k1, k2, k0
+
+  a, b, *_ = jax.lax.fori_loop(0, 5, body, (jnp.broadcast_to(a, shape), jnp.broadcast_to(b, shape), *ks))
+  return a, b
 
 
 def install(mode: str | None = None) -> str:
@@ -68,8 +103,15 @@ def install(mode: str | None = None) -> str:
   if mode == "unrolled" and _installed != "unrolled":
     from jax.extend.core import primitives
     from jax.interpreters import mlir
-    mlir.register_lowering(primitives.threefry2x32_p,
-                           mlir.lower_fun(threefry2x32, multiple_results=True), platform="cpu")
+    unrolled = mlir.lower_fun(threefry2x32, multiple_results=True)
+    rolled = mlir.lower_fun(threefry2x32_rolled, multiple_results=True)
+
+    def rule(ctx, *args):
+      shape = ctx.avals_out[0].shape
+      small = not all(isinstance(d, int) for d in shape) or math.prod(shape) < SMALL
+      return (rolled if small else unrolled)(ctx, *args)
+
+    mlir.register_lowering(primitives.threefry2x32_p, rule, platform="cpu")
     _installed = "unrolled"
   elif _installed is None:
     _installed = "jax"

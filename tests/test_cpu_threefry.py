@@ -24,13 +24,20 @@ def test_installed_on_cpu_by_importing_mjx_env():
   assert cpu_threefry.installed() == "unrolled"
   hlo = jax.jit(lambda k: jax.random.bits(k, (16,))).lower(jax.random.PRNGKey(3)).compile().as_text()
   assert "while" not in hlo     # jax's own CPU lowering is a five-iteration while loop
+  small = jax.jit(lambda k: jax.random.bits(k, (4,))).lower(jax.random.PRNGKey(3)).compile().as_text()
+  assert "while" in small       # fewer than SMALL numbers: the rolled form
 
 
 @pytest.mark.parametrize("key,counter,expected", KNOWN)
 def test_known_answers(key, counter, expected):
+  """Both forms, and the primitive as installed (a draw of one number: the
+  rolled form; of 8 or more: the unrolled one)."""
   u = lambda v: jnp.asarray(v, jnp.uint32)   # noqa: E731
-  got = _primitive(u(key[0]), u(key[1]), u(counter[0]), u(counter[1]))
-  assert [int(g) for g in got] == list(expected)
+  args = (u(key[0]), u(key[1]), u(counter[0]), u(counter[1]))
+  for fn in (cpu_threefry.threefry2x32, cpu_threefry.threefry2x32_rolled, _primitive):
+    assert [int(g) for g in jax.jit(fn)(*args)] == list(expected), fn
+  wide = _primitive(*args[:2], jnp.full(8, args[2]), jnp.full(8, args[3]))
+  assert [int(g) for g in wide[0]] == [expected[0]] * 8 and [int(g) for g in wide[1]] == [expected[1]] * 8
 
 
 def test_bits_are_jax_own_lowering_bits():
@@ -39,9 +46,9 @@ def test_bits_are_jax_own_lowering_bits():
   jax's own rolled lowering (its Python rule, traced here as jnp ops)."""
   rolled = pytest.importorskip("jax._src.random.threefry2x32")._threefry2x32_lowering
   rng = np.random.default_rng(0)
-  x1, x2 = (jnp.asarray(rng.integers(0, 2**32, 4096, dtype=np.uint64).astype(np.uint32)) for _ in range(2))
   keys = rng.integers(0, 2**32, (8, 2), dtype=np.uint64).astype(np.uint32)
-  for k1, k2 in keys:
+  for (k1, k2), n in zip(keys, (1, 3, 7, 8, 9, 64, 1000, 4096)):   # both sides of SMALL
+    x1, x2 = (jnp.asarray(rng.integers(0, 2**32, n, dtype=np.uint64).astype(np.uint32)) for _ in range(2))
     want = jax.jit(lambda a, b: rolled(jnp.uint32(k1), jnp.uint32(k2), a, b, use_rolled_loops=True))(x1, x2)
     got = _primitive(jnp.uint32(k1), jnp.uint32(k2), x1, x2)
     np.testing.assert_array_equal(np.asarray(got[0]), np.asarray(want[0]))
