@@ -59,6 +59,7 @@ def _child(program: str, episodes: int, out: str) -> None:
     lg = logging.getLogger(name)
     lg.addHandler(_Log())
     lg.setLevel(logging.DEBUG)
+    lg.propagate = False   # jax logs every compile as a warning: keep them off stderr
   jax.config.update("jax_log_compiles", True)
   from eval.pipeline import evaluation
   from eval.pipeline import spec as spec_lib

@@ -33,6 +33,8 @@ def versions() -> dict:
   out["jax_prng_impl"] = str(jax.config.jax_default_prng_impl)
   out["jax_enable_x64"] = bool(jax.config.jax_enable_x64)
   out["jax_threefry_partitionable"] = bool(jax.config.jax_threefry_partitionable)
+  from mjx_env import cpu_threefry   # how the hash was compiled on CPU (the same bits either way)
+  out["cpu_threefry"] = cpu_threefry.installed()
   return out
 
 
