@@ -9,7 +9,11 @@ with _contextlib.redirect_stdout(_io.StringIO()):
 
 from mjx_env import cpu_threefry as _cpu_threefry  # noqa: E402
 
-_cpu_threefry.install()   # every random bit as jax draws it, compiled faster on CPU (cpu_threefry.py)
+try:   # every random bit as jax draws it, compiled faster on CPU (cpu_threefry.py)
+  _cpu_threefry.install()
+except ValueError as _bad:   # a bad BATCHNAV_CPU_THREEFRY: jax's own lowering, the same bits
+  import warnings as _warnings
+  _warnings.warn(f"{_bad}; keeping jax's own lowering", stacklevel=2)
 
 from mjx_env.env import EnvConfig, NavEnv, RewardWeights, SimState, make, world_key  # noqa: E402
 from mjx_env.episode import Episode  # noqa: E402

@@ -24,7 +24,8 @@ worlds 4.5 and 7.8 s with jax's, 1.5 and 1.8 s as installed.
 (BENCHMARKS.md). `import mjx_env` calls `install()`;
 `BATCHNAV_CPU_THREEFRY=jax` in the environment keeps jax's own lowering
 instead (the benchmark's baseline, and an escape hatch should a later jax
-change the primitive).
+change the primitive); another value is one warning line at import, and
+jax's lowering.
 """
 from __future__ import annotations
 

@@ -1,5 +1,9 @@
 """The CPU lowering of jax's threefry2x32 that mjx_env installs draws every
 random bit jax's own lowering draws (mjx_env/cpu_threefry.py)."""
+import os
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -70,3 +74,10 @@ def test_draws_are_pinned():
 def test_a_bad_mode_is_one_line():
   with pytest.raises(ValueError, match="BATCHNAV_CPU_THREEFRY='rolled'"):
     cpu_threefry.install("rolled")
+  # set in the environment: importing mjx_env warns in one line and keeps jax's lowering
+  env = dict(os.environ, BATCHNAV_CPU_THREEFRY="rolled", JAX_PLATFORMS="cpu")
+  out = subprocess.run([sys.executable, "-W", "always", "-c",
+                        "import mjx_env; from mjx_env import cpu_threefry; print(cpu_threefry.installed())"],
+                       env=env, capture_output=True, text=True, timeout=300)
+  assert out.returncode == 0 and out.stdout.strip() == "None", out.stderr
+  assert "BATCHNAV_CPU_THREEFRY='rolled': one of unrolled, jax; keeping jax's own lowering" in out.stderr
