@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import logging
 import os
 
 import jax
@@ -36,9 +37,35 @@ STEPS = 4096
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
+  """The tiny run, and how many times brax's eval unroll was compiled (jax
+  logs each compile, or read from the compile cache, at DEBUG)."""
   out = str(tmp_path_factory.mktemp("ppo") / "open_tiny")
-  res = ppo.train("open", None, STEPS, out, TASK, seed=0, verbose=False, keep_checkpoints=True, **TINY)
-  return res
+  compiles = []
+
+  class Count(logging.Handler):
+    def emit(self, record):
+      if record.getMessage().startswith("Compiling jit(generate_eval_unroll)"):
+        compiles.append(record)
+
+  log = logging.getLogger("jax._src.interpreters.pxla")
+  handler, level = Count(), log.level
+  log.addHandler(handler)
+  log.setLevel(logging.DEBUG)
+  try:
+    res = ppo.train("open", None, STEPS, out, TASK, seed=0, verbose=False, keep_checkpoints=True, **TINY)
+  finally:
+    log.removeHandler(handler)
+    log.setLevel(level)
+  return dict(res, eval_unroll_compiles=len(compiles))
+
+
+def test_evaluations_share_one_compiled_unroll(trained):
+  """brax's evaluator runs num_evals times (the untrained policy's row first)
+  on one compiled eval unroll (eval/train/brax_compat.py places its fresh
+  state as the unroll returns it; without that the first row compiles a
+  program of its own)."""
+  assert len(trained["rows"]) == TINY["num_evals"]
+  assert trained["eval_unroll_compiles"] == 1
 
 
 @pytest.fixture(scope="module")

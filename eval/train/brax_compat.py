@@ -10,6 +10,12 @@ old contract: every leaf stacked once per device along a new leading axis and
 placed with one slice on each device, sharded as jax.pmap shards its own
 outputs, which is what the trainer's `jax.pmap` calls and its `_unpmap`
 (shard 0, squeeze(0)) expect. The rest of brax's pmap use still works on JAX 0.10.2.
+
+`install()` also places brax's evaluator state (acting.Evaluator) where its
+unroll's outputs land before the first evaluation: otherwise that first
+evaluation (the untrained policy's row) and every later one compile the
+eval unroll twice, once for the fresh state and once for the state as the
+unroll returns it (`_place_first_eval_state`).
 """
 from __future__ import annotations
 
@@ -69,8 +75,32 @@ def needed() -> bool:
   return False
 
 
+def _place_first_eval_state(run_evaluation):
+  """Evaluator.run_evaluation that, on its first call, puts the evaluator's
+  fresh state with the policy parameters' (replicated) sharding, the
+  sharding the eval unroll gives the state it returns, so the unroll's
+  later calls match the first one's compiled program. On JAX 0.10.2 the
+  fresh state has no sharding of its own (UnspecifiedValue in the compile
+  log) and later ones NamedSharding over brax's pmap mesh: two compiles."""
+  @functools.wraps(run_evaluation)
+  def wrapped(self, policy_params, *args, **kwargs):
+    if not getattr(self, "_batchnav_state_placed", False):
+      self._batchnav_state_placed = True
+      leaves = jax.tree.leaves(policy_params)
+      sharding = getattr(leaves[0], "sharding", None) if leaves else None
+      if sharding is not None and sharding.is_fully_replicated:
+        self._eval_state_to_donate = jax.device_put(self._eval_state_to_donate, sharding)
+    return run_evaluation(self, policy_params, *args, **kwargs)
+  wrapped._batchnav = True
+  return wrapped
+
+
 def install() -> None:
   """Makes `jax.device_put_replicated` available (idempotent; a JAX that still
-  has its own keeps it). Call before brax's trainer runs."""
+  has its own keeps it) and brax's evaluator compile its unroll once
+  (`_place_first_eval_state`). Call before brax's trainer runs."""
   if needed():
     jax.device_put_replicated = device_put_replicated
+  from brax.training import acting
+  if not getattr(acting.Evaluator.run_evaluation, "_batchnav", False):
+    acting.Evaluator.run_evaluation = _place_first_eval_state(acting.Evaluator.run_evaluation)
