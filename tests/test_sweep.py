@@ -144,7 +144,8 @@ def test_refuses_to_resume_a_different_sweep(small_sweep):
 def test_kill_and_resume(tmp_path):
   """kill -9 twice, each time inside a run's work (at a random moment of the
   cell after the one it has just written: its compute or its write), then
-  finish: same results as an uninterrupted run, no cell lost or duplicated.
+  finish (in this process): same results as an uninterrupted run, no cell
+  lost or duplicated.
   A run spends ~10 s starting (imports, programs read from the cache) and
   ~0.06 s a cell here, so a kill timed from the launch would land in the
   start-up; it is timed from the run's last written cell instead."""
@@ -176,7 +177,9 @@ def test_kill_and_resume(tmp_path):
     done.append(written())
   assert 1 <= done[0] < done[1] < 6   # the resumed run went on; cells were left for the last
   assert not os.path.exists(os.path.join(out, "sweep.json"))
-  subprocess.run(argv + ["--out", out], env=env, check=True, capture_output=True)
+  # The resume that finishes it runs here, on the reference's compiled program:
+  # what it reads of the killed runs is on disk.
+  assert cli.main(args + ["--out", out]) == 0
   a = results.read_parquet(os.path.join(ref, "sweep.parquet"))
   b = results.read_parquet(os.path.join(out, "sweep.parquet"))
   assert sorted(a) == sorted(b)
