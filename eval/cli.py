@@ -204,7 +204,8 @@ def _cmd_eval(a) -> int:
         f"{t['first_batch_s']:.1f} s): {t['episodes_per_s']:.2f} episodes/s, "
         f"{t['control_steps_per_s']:.0f} control steps/s on {r.summary['versions']['device']}")
   from eval.output import result_plots as plotting
-  paths = plotting.plot_results(out, r.summary, r.episodes, trajectories=not a.no_plots)
+  paths = plotting.plot_results(out, r.summary, r.episodes, trajectories=not a.no_plots,
+                                worlds=r.figure_worlds)
   print(f"results: {out}/summary.json, {out}/episodes.parquet" +
         "".join(f", {os.path.relpath(p, out)}" for p in paths))
   return 0

@@ -12,6 +12,7 @@ from eval.pipeline import spec as config_lib
 from eval.output import figures as plots
 from eval.pipeline import rollout
 from eval.pipeline.envs import env_for
+from eval.pipeline.evaluation import FIGURE_EPISODES
 
 
 def spec_from_summary(summary: dict) -> config_lib.RunSpec:
@@ -33,7 +34,11 @@ def spec_from_summary(summary: dict) -> config_lib.RunSpec:
 
 
 def plot_results(out: str, summary: dict, episodes: dict, trajectories: bool = True,
-                 num: int = 12) -> list[str]:
+                 num: int = FIGURE_EPISODES, worlds: tuple | None = None) -> list[str]:
+  """outcomes.png and, with `trajectories`, trajectories.png and episodes.gif
+  of the first `num` episodes. `worlds`: EvalResult.figure_worlds, the
+  evaluation's own (episodes, worlds, plans), used where they are these
+  episodes' (else the worlds are generated again from the seed)."""
   paths = [plots.outcome_bars(os.path.join(out, "outcomes.png"), [summary])]
   if trajectories:
     spec = spec_from_summary(summary)
@@ -41,7 +46,10 @@ def plot_results(out: str, summary: dict, episodes: dict, trajectories: bool = T
     pol = policies.get(spec.policy)
     idx = np.asarray(episodes["episode"])[:num]
     keys = rollout.episode_keys(summary["seed"], idx)
-    tr = rollout.trajectories(env, pol, spec.params, keys, idx)
+    given = {}
+    if worlds is not None and np.array_equal(np.asarray(worlds[0]), idx):
+      given = dict(worlds=worlds[1], plans=worlds[2])
+    tr = rollout.trajectories(env, pol, spec.params, keys, idx, **given)
     rec = dict(tr["record"], episode=idx)
     title = f"{spec.policy} on {spec.scenario} ({spec.robot}), seed {summary['seed']}"
     back = env.info.backdrop(spec.scenario_config) if env.info.backdrop is not None else None

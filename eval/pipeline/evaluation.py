@@ -27,6 +27,7 @@ from mjx_env import scenarios
 from mjx_env.outcomes import OUTCOMES, SUCCESS
 
 DEFAULT_BATCH = 4096          # worlds per batch on CPU
+FIGURE_EPISODES = 12          # episodes the figures draw (eval/output/result_plots.py)
 BYTES_PER_WORLD = 120_000     # measured peak per world of a rollout on GPU (BENCHMARKS.md), with margin
 MEMORY_FRACTION = 0.5         # of the accelerator's memory a batch may take
 
@@ -142,6 +143,10 @@ class EvalResult:
   episodes: dict           # column -> (N,) numpy array, one row per episode
   summary: dict
   timing: dict
+  # (episode indices, worlds, plans) of the first FIGURE_EPISODES episodes, as
+  # the evaluation's prelude made them: the figures re-simulate them without
+  # compiling world generation again (None in a multi-process run).
+  figure_worlds: tuple | None = dataclasses.field(default=None, repr=False, compare=False)
 
   def identity(self) -> dict:
     """What makes another run the same run (results.prepare_out_dir)."""
@@ -175,10 +180,13 @@ def config_hash(spec: config_lib.RunSpec) -> str:
 
 def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
                  batch_size: int | None = None, progress: bool = False,
-                 solvable: bool = True) -> tuple[dict, dict]:
+                 solvable: bool = True, keep: int = 0) -> tuple[dict, dict]:
   """Runs the given episode indices; returns (records, timing). With
   `solvable`, each world's solvability and shortest path are added (see
-  eval/solvability.py) where the scenario has a concrete arena.
+  eval/solvability.py) where the scenario has a concrete arena. `keep` > 0
+  (one process): timing["kept"] holds the first batch's first `keep`
+  episodes, worlds and plans (what the figures re-simulate); evaluate()
+  takes it out before the summary.
 
   In a multi-process run (eval/pipeline/distributed.py) every process calls
   this with the same arguments: each batch is split over the global mesh,
@@ -243,6 +251,9 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     args = inputs(idx, bs)
     keys, worlds, eps = args[1], args[4], args[5]
     rec = jax.block_until_ready(program(*args))
+    if b == 0 and keep and not distributed.is_multiprocess():
+      k = min(keep, len(idx))
+      kept = (idx[:k], *jax.tree.map(lambda x: x[:k], (args[4], args[6])))
     rec = distributed.gather(rec).columns()   # every process's rows, on every process
     if t_compile is None:
       t_compile = time.perf_counter() - tb
@@ -260,6 +271,8 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   rec = {k: np.concatenate(v) for k, v in out.items()}
   rec = annotate(rec, episodes, spec)
   timing = {"wall_s": wall, "first_batch_s": t_compile, "batch_size": bs, "num_batches": num_batches}
+  if keep and not distributed.is_multiprocess():
+    timing["kept"] = kept
   return rec, timing
 
 
@@ -285,9 +298,11 @@ def evaluate(scenario: str = "clutter", policy: str = "state_machine", robot: st
   if spec is None:
     spec = config_lib.resolve(scenario, policy, robot, sets)
   config_lib.check_run_size(num_episodes, batch_size)
-  rec, timing = run_episodes(spec, np.arange(num_episodes), seed, batch_size, progress)
+  rec, timing = run_episodes(spec, np.arange(num_episodes), seed, batch_size, progress,
+                             keep=FIGURE_EPISODES)
+  kept = timing.pop("kept", None)
   summary = build_summary(spec, rec, seed, timing)
-  return EvalResult(spec=spec, episodes=rec, summary=summary, timing=timing)
+  return EvalResult(spec=spec, episodes=rec, summary=summary, timing=timing, figure_worlds=kept)
 
 
 def warnings(spec: config_lib.RunSpec, rec: dict) -> list[str]:

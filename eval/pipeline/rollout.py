@@ -11,6 +11,7 @@ stored unless asked for (`trajectories`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -169,18 +170,30 @@ def make_grid_runner(env: NavEnv, policy, chunk: int = CHUNK):
   return jax.jit(grid)
 
 
-def trajectories(env: NavEnv, policy, params, keys, episodes=None):
+def trajectories(env: NavEnv, policy, params, keys, episodes=None, worlds=None, plans=None):
   """Full trajectories for plotting. Returns numpy dict with pose (n, T+1, 3),
-  twist (n, T+1, 2), done (n, T+1), ranges (n, T+1, R), and the worlds."""
+  twist (n, T+1, 2), done (n, T+1), ranges (n, T+1, R), and the worlds.
+  `worlds` and `plans` (n leading), where the caller has them (the
+  evaluation's prelude made them for these episodes), are used instead of
+  generating them again: a program without world generation and planning,
+  the rollouts' own reset path, and a fifth less compile for an MJX one."""
+  episodes = jnp.arange(len(keys), dtype=jnp.int32) if episodes is None else jnp.asarray(episodes, jnp.int32)
+  run = _trajectory_program(env, policy, worlds is not None)
+  traj, rec, worlds = run(params, keys, episodes, worlds, plans)
+  return jax.tree.map(np.asarray, dict(traj=traj, record=rec.columns(), world=worlds))
+
+
+@functools.lru_cache(maxsize=16)
+def _trajectory_program(env: NavEnv, policy, given: bool):
+  """The jitted trajectory recorder for (env, policy), the worlds generated
+  from the keys or `given`; params are an argument, so runs of other
+  parameter values reuse it."""
   init, step = episode_fn(env, policy)
   T = env.config.num_control_steps
 
-  episodes = jnp.arange(len(keys), dtype=jnp.int32) if episodes is None else jnp.asarray(episodes, jnp.int32)
-
-  @jax.jit
-  def run(keys, episodes):
-    state, mem = jax.vmap(init, in_axes=(None, 0, None, None, None, 0))(params, keys, None, None, None,
-                                                                         episodes)
+  def run(params, keys, episodes, worlds, plans):
+    axes = (None, 0, None, None, 0, 0, 0) if given else (None, 0, None, None, None, 0, None)
+    state, mem = jax.vmap(init, in_axes=axes)(params, keys, None, None, worlds, episodes, plans)
     bstep = jax.vmap(step, in_axes=(None, 0, 0))
 
     def snap(s):
@@ -200,5 +213,4 @@ def trajectories(env: NavEnv, policy, params, keys, episodes=None):
     sim = state.pipeline_state
     return traj, jax.vmap(_record)(sim.episode, sim.world), sim.world
 
-  traj, rec, worlds = run(keys, episodes)
-  return jax.tree.map(np.asarray, dict(traj=traj, record=rec.columns(), world=worlds))
+  return jax.jit(run)
