@@ -253,7 +253,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     rec = jax.block_until_ready(program(*args))
     if b == 0 and keep and not distributed.is_multiprocess():
       k = min(keep, len(idx))
-      kept = (idx[:k], *jax.tree.map(lambda x: x[:k], (args[4], args[6])))
+      kept = (idx[:k], *jax.tree.map(lambda x: x[:k], (worlds, args[6])))   # args[6]: the plans
     rec = distributed.gather(rec).columns()   # every process's rows, on every process
     if t_compile is None:
       t_compile = time.perf_counter() - tb
