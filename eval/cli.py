@@ -188,7 +188,8 @@ def _cmd_eval(a) -> int:
     print(f"batchnav eval: {spec.policy} on {spec.scenario} ({spec.robot}), "
           f"{a.num_episodes} episodes, seed {a.seed}", file=sys.stderr)
   r = evaluation.evaluate(spec=spec, num_episodes=a.num_episodes, seed=a.seed,
-                          batch_size=a.batch_size, progress=_progress(a))
+                          batch_size=a.batch_size, progress=_progress(a),
+                          figures=0 if a.no_plots or not lead else evaluation.FIGURE_EPISODES)
   if not lead:
     return 0
   r.save(out, overwrite=a.overwrite)
@@ -205,7 +206,7 @@ def _cmd_eval(a) -> int:
         f"{t['control_steps_per_s']:.0f} control steps/s on {r.summary['versions']['device']}")
   from eval.output import result_plots as plotting
   paths = plotting.plot_results(out, r.summary, r.episodes, trajectories=not a.no_plots,
-                                worlds=r.figure_worlds)
+                                figures=r.figures)
   print(f"results: {out}/summary.json, {out}/episodes.parquet" +
         "".join(f", {os.path.relpath(p, out)}" for p in paths))
   return 0

@@ -51,23 +51,22 @@ def test_eval_writes_results(eval_dir):
 
 
 def test_figures_replay_the_evaluation_in_its_own_worlds(eval_dir):
-  """An eval keeps its first episodes' worlds and plans for the figures
-  (EvalResult.figure_worlds, after eval_dir's run: the same compiled
-  rollout); re-simulated in them, the figures' episodes are the
-  evaluation's, and the summary holds none of it."""
-  import policies
-  from eval.pipeline import envs, evaluation, rollout
+  """The figures' episodes (EvalResult.figures: simulated beside the
+  evaluation, from its first batch's worlds and plans) are the
+  evaluation's: their records equal eval_dir's run of the same episodes,
+  and the summary holds none of it."""
+  from eval.pipeline import evaluation
   from eval.pipeline import spec as config
   spec = config.resolve(sets=["time_limit=20", "env.backend=planar"])
-  r = evaluation.evaluate(spec=spec, num_episodes=N, seed=3)
-  idx, worlds, plans = r.figure_worlds
-  assert list(idx) == list(range(N)) and "kept" not in r.summary["timing"]
-  tr = rollout.trajectories(envs.env_for(spec), policies.get(spec.policy), spec.params,
-                            rollout.episode_keys(3, idx), idx, worlds=worlds, plans=plans)
+  r = evaluation.evaluate(spec=spec, num_episodes=N, seed=3, figures=N)
+  idx, tr = r.figures.result()
+  assert list(idx) == list(range(N))
+  json.dumps(r.summary)   # plain data: the worlds went to the figures, not into the summary
   ep = results.read_parquet(os.path.join(eval_dir, "episodes.parquet"))
   for c in ("outcome", "path_length_m", "duration_s", "start_x", "goal_y"):
     np.testing.assert_array_equal(tr["record"][c], ep[c], err_msg=c)
   assert tr["traj"]["pose"].shape[:2] == (N, spec.env_config.num_control_steps + 1)
+  assert evaluation.evaluate(spec=spec, num_episodes=N, seed=3).figures is None
 
 
 def test_export_scan_matches_mujoco(tmp_path):

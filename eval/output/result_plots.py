@@ -34,11 +34,12 @@ def spec_from_summary(summary: dict) -> config_lib.RunSpec:
 
 
 def plot_results(out: str, summary: dict, episodes: dict, trajectories: bool = True,
-                 num: int = FIGURE_EPISODES, worlds: tuple | None = None) -> list[str]:
+                 num: int = FIGURE_EPISODES, figures=None) -> list[str]:
   """outcomes.png and, with `trajectories`, trajectories.png and episodes.gif
-  of the first `num` episodes. `worlds`: EvalResult.figure_worlds, the
-  evaluation's own (episodes, worlds, plans), used where they are these
-  episodes' (else the worlds are generated again from the seed)."""
+  of the first `num` episodes. `figures`: EvalResult.figures, the
+  trajectories simulated beside the evaluation in its own worlds, used
+  where they are these episodes' (else the episodes are simulated again,
+  their worlds generated from the seed)."""
   paths = [plots.outcome_bars(os.path.join(out, "outcomes.png"), [summary])]
   if trajectories:
     spec = spec_from_summary(summary)
@@ -46,10 +47,12 @@ def plot_results(out: str, summary: dict, episodes: dict, trajectories: bool = T
     pol = policies.get(spec.policy)
     idx = np.asarray(episodes["episode"])[:num]
     keys = rollout.episode_keys(summary["seed"], idx)
-    given = {}
-    if worlds is not None and np.array_equal(np.asarray(worlds[0]), idx):
-      given = dict(worlds=worlds[1], plans=worlds[2])
-    tr = rollout.trajectories(env, pol, spec.params, keys, idx, **given)
+    tr = None
+    if figures is not None:
+      done, tr = figures.result()
+      tr = tr if np.array_equal(done, idx) else None
+    if tr is None:
+      tr = rollout.trajectories(env, pol, spec.params, keys, idx)
     rec = dict(tr["record"], episode=idx)
     title = f"{spec.policy} on {spec.scenario} ({spec.robot}), seed {summary['seed']}"
     back = env.info.backdrop(spec.scenario_config) if env.info.backdrop is not None else None

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
+import threading
 import time
 
 import jax
@@ -143,10 +144,10 @@ class EvalResult:
   episodes: dict           # column -> (N,) numpy array, one row per episode
   summary: dict
   timing: dict
-  # (episode indices, worlds, plans) of the first FIGURE_EPISODES episodes, as
-  # the evaluation's prelude made them: the figures re-simulate them without
-  # compiling world generation again (None in a multi-process run).
-  figure_worlds: tuple | None = dataclasses.field(default=None, repr=False, compare=False)
+  # The figures' trajectories of the first episodes (evaluate(figures=k)),
+  # simulated beside the evaluation in its own worlds; None without figures
+  # or in a multi-process run.
+  figures: "FigureRun | None" = dataclasses.field(default=None, repr=False, compare=False)
 
   def identity(self) -> dict:
     """What makes another run the same run (results.prepare_out_dir)."""
@@ -166,6 +167,45 @@ class EvalResult:
     return ep, su
 
 
+class FigureRun:
+  """`rollout.trajectories` of an evaluation's first `num` episodes, in the
+  worlds and plans its prelude made, simulated in a background thread from
+  the moment the first batch's worlds exist: the figure program compiles
+  (and runs) beside the rollout instead of after it, on another core, and
+  compiles no world generation. `result()` waits for it and returns
+  (episode indices, trajectories), or raises what the thread raised."""
+
+  def __init__(self, env, policy, params, num: int):
+    self.env, self.policy, self.params, self.num = env, policy, params, num
+    self.episodes = None
+    self._thread = None
+    self._out = None
+
+  def start(self, idx, keys, eps, worlds, plans) -> None:
+    k = min(self.num, len(idx))
+    cut = lambda t: jax.tree.map(lambda x: x[:k], t)
+    self.episodes = np.asarray(idx[:k])
+    self._thread = threading.Thread(target=self._run, args=(keys[:k], eps[:k], cut(worlds), cut(plans)),
+                                    name="batchnav-figures", daemon=True)
+    self._thread.start()
+
+  def _run(self, keys, eps, worlds, plans) -> None:
+    try:
+      self._out = (True, rollout.trajectories(self.env, self.policy, self.params, keys, eps,
+                                              worlds=worlds, plans=plans))
+    except BaseException as e:   # noqa: BLE001 - handed to result()
+      self._out = (False, e)
+
+  def result(self) -> tuple[np.ndarray, dict]:
+    if self._thread is None:
+      raise RuntimeError("the figures' episodes were never started (no batch ran)")
+    self._thread.join()
+    ok, out = self._out
+    if not ok:
+      raise out
+    return self.episodes, out
+
+
 def run_identity(spec: config_lib.RunSpec, seed: int, num_episodes: int) -> dict:
   return results.run_identity("eval", scenario=spec.scenario, policy=spec.policy, robot=spec.robot,
                               seed=int(seed), num_episodes=int(num_episodes), config=spec.to_dict())
@@ -180,13 +220,13 @@ def config_hash(spec: config_lib.RunSpec) -> str:
 
 def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
                  batch_size: int | None = None, progress: bool = False,
-                 solvable: bool = True, keep: int = 0) -> tuple[dict, dict]:
+                 solvable: bool = True, first_worlds=None) -> tuple[dict, dict]:
   """Runs the given episode indices; returns (records, timing). With
   `solvable`, each world's solvability and shortest path are added (see
-  eval/solvability.py) where the scenario has a concrete arena. `keep` > 0
-  (one process): timing["kept"] holds the first batch's first `keep`
-  episodes, worlds and plans (what the figures re-simulate); evaluate()
-  takes it out before the summary.
+  eval/solvability.py) where the scenario has a concrete arena.
+  `first_worlds` (one process only): called once with the first batch's
+  (episode indices, keys, episode array, worlds, plans) as soon as its
+  prelude made them, before the rollout compiles (FigureRun.start).
 
   In a multi-process run (eval/pipeline/distributed.py) every process calls
   this with the same arguments: each batch is split over the global mesh,
@@ -204,11 +244,15 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   def padded(idx, size):
     return np.concatenate([idx, idx[-1] + 1 + np.arange(size - len(idx))]) if len(idx) < size else idx
 
+  hook = [first_worlds] if first_worlds is not None and not distributed.is_multiprocess() else []
+
   def inputs(idx, size):
     pad = padded(idx, size)
     keys = envs.shard_worlds(rollout.episode_keys(seed, pad))
     eps = envs.shard_worlds(jnp.asarray(pad, jnp.int32))
     worlds, plans = prelude(keys, eps, spec.scenario_config)
+    if hook:   # the first call is the first batch's episodes (or a prefix of them: fit_batch's guess)
+      hook.pop()(idx, keys, eps, worlds, plans)
     return (spec.params, keys, spec.scenario_config, spec.env_config, worlds, eps, plans)
 
   t0 = time.perf_counter()
@@ -251,9 +295,6 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     args = inputs(idx, bs)
     keys, worlds, eps = args[1], args[4], args[5]
     rec = jax.block_until_ready(program(*args))
-    if b == 0 and keep and not distributed.is_multiprocess():
-      k = min(keep, len(idx))
-      kept = (idx[:k], *jax.tree.map(lambda x: x[:k], (worlds, args[6])))   # args[6]: the plans
     rec = distributed.gather(rec).columns()   # every process's rows, on every process
     if t_compile is None:
       t_compile = time.perf_counter() - tb
@@ -271,8 +312,6 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   rec = {k: np.concatenate(v) for k, v in out.items()}
   rec = annotate(rec, episodes, spec)
   timing = {"wall_s": wall, "first_batch_s": t_compile, "batch_size": bs, "num_batches": num_batches}
-  if keep and not distributed.is_multiprocess():
-    timing["kept"] = kept
   return rec, timing
 
 
@@ -291,18 +330,23 @@ def annotate(rec: dict, episodes: np.ndarray, spec: config_lib.RunSpec) -> dict:
 
 def evaluate(scenario: str = "clutter", policy: str = "state_machine", robot: str | None = None,
              num_episodes: int = 64, seed: int = 0, sets=(), batch_size: int | None = None,
-             progress: bool = False, spec: config_lib.RunSpec | None = None) -> EvalResult:
+             progress: bool = False, spec: config_lib.RunSpec | None = None,
+             figures: int = 0) -> EvalResult:
   """Evaluates one controller on one scenario. `sets` are --set style overrides
   (a list of "key=value" or a dict). Bad input raises ConfigError before any
-  compile."""
+  compile. `figures` > 0: the trajectories of the first `figures` episodes
+  are simulated beside the evaluation (EvalResult.figures, a FigureRun; what
+  `batchnav eval` draws)."""
   if spec is None:
     spec = config_lib.resolve(scenario, policy, robot, sets)
   config_lib.check_run_size(num_episodes, batch_size)
+  fig = None
+  if figures > 0 and not distributed.is_multiprocess():
+    fig = FigureRun(envs.env_for(spec), policies.get(spec.policy), spec.params, figures)
   rec, timing = run_episodes(spec, np.arange(num_episodes), seed, batch_size, progress,
-                             keep=FIGURE_EPISODES)
-  kept = timing.pop("kept", None)
+                             first_worlds=None if fig is None else fig.start)
   summary = build_summary(spec, rec, seed, timing)
-  return EvalResult(spec=spec, episodes=rec, summary=summary, timing=timing, figure_worlds=kept)
+  return EvalResult(spec=spec, episodes=rec, summary=summary, timing=timing, figures=fig)
 
 
 def warnings(spec: config_lib.RunSpec, rec: dict) -> list[str]:
