@@ -8,7 +8,9 @@ and repeated evaluations reuse one compile.
 """
 from __future__ import annotations
 
+import collections
 import functools
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -21,6 +23,30 @@ from mjx_env import NavEnv, planning, world_key
 from mjx_env.planning import arena_extent
 
 SOLVER_CELL = planning.PLAN_CELL  # [m] solvability grid
+
+
+_COMPILED: collections.OrderedDict = collections.OrderedDict()
+_COMPILED_LOCK = threading.Lock()
+COMPILED_KEEP = 32   # programs kept per process
+
+
+def compiled(fn, *args):
+  """The jitted `fn` compiled ahead of time for `args`' shapes, dtypes and
+  shardings (arrays or jax.ShapeDtypeStructs), once per process: repeated
+  evaluations of one configuration share the compile, as repeated calls of
+  `fn` share jit's own cache."""
+  leaves, tree = jax.tree.flatten(args)
+  key = (fn, tree, tuple((jax.api_util.shaped_abstractify(x), getattr(x, "sharding", None)) for x in leaves))
+  with _COMPILED_LOCK:
+    if key in _COMPILED:
+      _COMPILED.move_to_end(key)
+      return _COMPILED[key]
+  program = fn.lower(*args).compile()
+  with _COMPILED_LOCK:
+    _COMPILED[key] = program
+    while len(_COMPILED) > COMPILED_KEEP:
+      _COMPILED.popitem(last=False)
+  return program
 
 
 @functools.lru_cache(maxsize=16)

@@ -7,6 +7,7 @@ key is fold_in(PRNGKey(seed), i).
 """
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import os
 import sys
@@ -245,43 +246,61 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     return np.concatenate([idx, idx[-1] + 1 + np.arange(size - len(idx))]) if len(idx) < size else idx
 
   hook = [first_worlds] if first_worlds is not None and not distributed.is_multiprocess() else []
+  made = {}   # the last batch inputs() made, reused by the batch that asks for the same episodes
 
   def inputs(idx, size):
+    if made.get("key") == (int(idx[0]), len(idx), size):
+      return made["args"]
     pad = padded(idx, size)
     keys = envs.shard_worlds(rollout.episode_keys(seed, pad))
     eps = envs.shard_worlds(jnp.asarray(pad, jnp.int32))
     worlds, plans = prelude(keys, eps, spec.scenario_config)
     if hook:   # the first call is the first batch's episodes (or a prefix of them: fit_batch's guess)
       hook.pop()(idx, keys, eps, worlds, plans)
-    return (spec.params, keys, spec.scenario_config, spec.env_config, worlds, eps, plans)
+    args = (spec.params, keys, spec.scenario_config, spec.env_config, worlds, eps, plans)
+    made.update(key=(int(idx[0]), len(idx), size), args=args)
+    return args
+
+  fns = envs.solver_for(env, spec.scenario_config) if solvable else None
+  beside = ndev == 1 and not distributed.is_multiprocess()
+
+  def compile_at(size):
+    """The rollout's and the solvability columns' programs at `size` worlds.
+    On one device they compile in two threads from the prelude's output
+    shapes while this thread compiles and runs the prelude for the first
+    batch: three compiles at once, not one after another."""
+    idx = episodes[:size]
+    if not beside:
+      args = inputs(idx, size)
+      return (envs.compiled(run, *args),
+              envs.compiled(fns[1], args[4], spec.scenario_config) if fns is not None else None)
+    pad = padded(idx, size)
+    keys, eps = rollout.episode_keys(seed, pad), jnp.asarray(pad, jnp.int32)
+    worlds, plans = jax.eval_shape(prelude, keys, eps, spec.scenario_config)
+    shaped = (spec.params, keys, spec.scenario_config, spec.env_config, worlds, eps, plans)
+    with concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="batchnav-compile") as pool:
+      r = pool.submit(envs.compiled, run, *shaped)
+      c = pool.submit(envs.compiled, fns[1], worlds, spec.scenario_config) if fns is not None else None
+      inputs(idx, size)
+      return r.result(), c.result() if c is not None else None
 
   t0 = time.perf_counter()
   limit = device_memory_limit()
-  solver_program = None            # the fitted shortest-path program, where one was compiled
   if limit and not batch_size:   # the default batch, measured against the device's memory before it runs
     # the solvability columns run at the same batch, after the rollout: the larger of the two programs counts
-    fns = envs.solver_for(env, spec.scenario_config) if solvable else None
-
-    def both(size):
-      args = inputs(episodes[:size], size)
-      return run.lower(*args).compile(), (fns[1].lower(args[4], spec.scenario_config).compile()
-                                          if fns is not None else None)
-
     def larger(progs):
       sizes = [program_bytes(p) for p in progs if p is not None]
       return None if None in sizes else max(sizes)
-    bs, (program, solver_program) = fit_batch(both, bs, limit, ndev, measure=larger,
+    bs, (program, solver_program) = fit_batch(compile_at, bs, limit, ndev, measure=larger,
                                               most=-(-batch_bucket(n) // ndev) * ndev)
-  elif limit:                    # the user's batch: one line instead of the allocator's failure
-    program = run.lower(*inputs(episodes[:bs], bs)).compile()
-    need = program_bytes(program)
-    if need and need > limit:
+  else:   # (several devices on a CPU host: the jitted programs, compiled at their first call)
+    program, solver_program = compile_at(bs) if beside or limit else (run, None)
+    need = program_bytes(program) if limit else None
+    if need and need > limit:   # the user's batch: one line instead of the allocator's failure
       fit = scaled_batch(bs, need, limit * MEMORY_FRACTION, ndev)
       raise config_lib.ConfigError(
           f"--batch-size={batch_size}: its program needs {need / 2**30:.1f} GiB per device and the device "
           f"has {limit / 2**30:.1f} GiB; about {fit} worlds fit, or leave --batch-size out to have it chosen")
-  else:
-    program = run
   num_batches = -(-n // bs)
   out: dict[str, list] = {}
   t_compile = None
