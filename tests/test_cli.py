@@ -50,7 +50,7 @@ def test_eval_writes_results(eval_dir):
   assert not [f for f in os.listdir(eval_dir) if f.endswith(".tmp")]
 
 
-def test_figures_replay_the_evaluation_in_its_own_worlds(eval_dir):
+def test_figures_replay_the_evaluation_in_its_own_worlds(eval_dir, monkeypatch):
   """The figures' episodes (EvalResult.figures: simulated beside the
   evaluation, from its first batch's worlds and plans) are the
   evaluation's: their records equal eval_dir's run of the same episodes,
@@ -67,6 +67,15 @@ def test_figures_replay_the_evaluation_in_its_own_worlds(eval_dir):
     np.testing.assert_array_equal(tr["record"][c], ep[c], err_msg=c)
   assert tr["traj"]["pose"].shape[:2] == (N, spec.env_config.num_control_steps + 1)
   assert evaluation.evaluate(spec=spec, num_episodes=N, seed=3).figures is None
+  # Compiled one after another (BATCHNAV_COMPILE_AHEAD=0): the figures simulate after the
+  # evaluation, and are the same.
+  monkeypatch.setenv("BATCHNAV_COMPILE_AHEAD", "0")
+  r0 = evaluation.evaluate(spec=spec, num_episodes=N, seed=3, figures=N)
+  assert r0.figures._thread is None
+  idx0, tr0 = r0.figures.result()
+  assert list(idx0) == list(idx)
+  for k in ("pose", "twist", "ranges"):
+    np.testing.assert_array_equal(tr0["traj"][k], tr["traj"][k], err_msg=k)
 
 
 def test_export_scan_matches_mujoco(tmp_path):

@@ -60,6 +60,22 @@ def test_batch_size_independence(short_spec, planar_spec):
   assert sum(metrics.outcome_counts(big["outcome"]).values()) == 1024
 
 
+def test_prepared_programs_are_the_ones_the_run_uses(planar_spec):
+  """evaluation.prepare (what a leaderboard calls for its next entries)
+  compiles in background threads the very programs run_episodes then asks
+  for: a run started while they compile shares each compile (one program
+  object per program, whichever thread compiled it), and its records are
+  a plain run's."""
+  ref, _ = evaluation.run_episodes(planar_spec, np.arange(7), 0)
+  envs._COMPILED.clear()      # a fresh process's view (the compiles themselves may come from the disk cache)
+  futs = evaluation.prepare(planar_spec, 7, 0)
+  assert len(futs) == 3       # prelude, rollout, shortest-path columns
+  rec, _ = evaluation.run_episodes(planar_spec, np.arange(7), 0)
+  programs = {id(f.result()) for f in futs}
+  assert programs == {id(f.result()) for f in envs._COMPILED.values()}
+  _same(ref, rec)
+
+
 SHIPPED = policies.names() + ("subsumption(state_machine)", "ppo:assets/policies/ppo_clutter")
 
 

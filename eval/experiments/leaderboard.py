@@ -221,7 +221,7 @@ def run(pl: Plan, out: str, batch_size: int | None = None, log=None, rerun=()) -
   entries are left (broadcast to the others), each entry's batches are split
   over the global mesh, and process 0 alone writes; the others return None."""
   from eval.pipeline import distributed
-  from eval.pipeline.evaluation import build_summary, run_episodes
+  from eval.pipeline.evaluation import AHEAD_WORKERS, build_summary, prepare, run_episodes
   keys = list(pl.entries)
 
   def done_entries():
@@ -236,6 +236,10 @@ def run(pl: Plan, out: str, batch_size: int | None = None, log=None, rerun=()) -
   for i, (s, p) in enumerate(todo):
     spec = pl.entries[(s, p)]
     te = time.perf_counter()
+    # the next AHEAD_WORKERS entries' programs compile in background threads while this one runs
+    window = todo[1:1 + AHEAD_WORKERS] if i == 0 else todo[i + AHEAD_WORKERS:i + AHEAD_WORKERS + 1]
+    for ahead in window:
+      prepare(pl.entries[ahead], pl.num_episodes, pl.seed, batch_size)
     rec, timing = run_episodes(spec, np.arange(pl.num_episodes), pl.seed, batch_size)
     if not lead:
       continue

@@ -9,7 +9,9 @@ and repeated evaluations reuse one compile.
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import functools
+import os
 import threading
 
 import jax
@@ -25,7 +27,7 @@ from mjx_env.planning import arena_extent
 SOLVER_CELL = planning.PLAN_CELL  # [m] solvability grid
 
 
-_COMPILED: collections.OrderedDict = collections.OrderedDict()
+_COMPILED: collections.OrderedDict = collections.OrderedDict()   # key -> Future of the program
 _COMPILED_LOCK = threading.Lock()
 COMPILED_KEEP = 32   # programs kept per process
 
@@ -34,19 +36,29 @@ def compiled(fn, *args):
   """The jitted `fn` compiled ahead of time for `args`' shapes, dtypes and
   shardings (arrays or jax.ShapeDtypeStructs), once per process: repeated
   evaluations of one configuration share the compile, as repeated calls of
-  `fn` share jit's own cache."""
+  `fn` share jit's own cache. Thread-safe: a caller asking for a program
+  another thread is compiling waits for that compile instead of starting
+  its own (evaluation.prepare compiles in background threads)."""
   leaves, tree = jax.tree.flatten(args)
   key = (fn, tree, tuple((jax.api_util.shaped_abstractify(x), getattr(x, "sharding", None)) for x in leaves))
   with _COMPILED_LOCK:
-    if key in _COMPILED:
+    fut = _COMPILED.get(key)
+    mine = fut is None
+    if mine:
+      fut = _COMPILED[key] = concurrent.futures.Future()
+      while len(_COMPILED) > COMPILED_KEEP:
+        _COMPILED.popitem(last=False)
+    else:
       _COMPILED.move_to_end(key)
-      return _COMPILED[key]
-  program = fn.lower(*args).compile()
-  with _COMPILED_LOCK:
-    _COMPILED[key] = program
-    while len(_COMPILED) > COMPILED_KEEP:
-      _COMPILED.popitem(last=False)
-  return program
+  if mine:
+    try:
+      fut.set_result(fn.lower(*args).compile())
+    except BaseException as e:
+      with _COMPILED_LOCK:
+        if _COMPILED.get(key) is fut:
+          del _COMPILED[key]   # a later call tries again
+      fut.set_exception(e)
+  return fut.result()
 
 
 @functools.lru_cache(maxsize=16)
@@ -138,6 +150,22 @@ def solvability_columns(env: NavEnv, keys: jax.Array, scenario_config, episodes,
   else:
     ok, shortest = of_keys(keys, jnp.asarray(episodes, jnp.int32), scenario_config)
   return {"solvable": ok, "shortest_path_m": shortest}
+
+
+def single_device() -> bool:
+  """One device in one process: programs may be compiled ahead of time
+  from shapes alone (compiled), with no sharding to match."""
+  return jax.device_count() == 1 and not distributed.is_multiprocess()
+
+
+def compile_beside() -> bool:
+  """Whether independent programs compile in background threads, side by
+  side (evaluation.run_episodes, prepare and FigureRun; the sweep's grid):
+  on, unless $BATCHNAV_COMPILE_AHEAD is 0 / off / false, which compiles
+  each program when it is first called, one after another (the results are
+  the same; eval/experiments/compile_overlap.py measures the two)."""
+  v = os.environ.get("BATCHNAV_COMPILE_AHEAD", "1").strip().lower()
+  return v not in ("0", "off", "false", "no")
 
 
 def shard_worlds(x: jax.Array, devices=None) -> jax.Array:

@@ -186,9 +186,10 @@ class FigureRun:
     k = min(self.num, len(idx))
     cut = lambda t: jax.tree.map(lambda x: x[:k], t)
     self.episodes = np.asarray(idx[:k])
-    self._thread = threading.Thread(target=self._run, args=(keys[:k], eps[:k], cut(worlds), cut(plans)),
-                                    name="batchnav-figures", daemon=True)
-    self._thread.start()
+    self._args = (keys[:k], eps[:k], cut(worlds), cut(plans))
+    if envs.compile_beside():   # else result() simulates them, after the evaluation
+      self._thread = threading.Thread(target=self._run, args=self._args, name="batchnav-figures", daemon=True)
+      self._thread.start()
 
   def _run(self, keys, eps, worlds, plans) -> None:
     try:
@@ -198,9 +199,12 @@ class FigureRun:
       self._out = (False, e)
 
   def result(self) -> tuple[np.ndarray, dict]:
-    if self._thread is None:
+    if self.episodes is None:
       raise RuntimeError("the figures' episodes were never started (no batch ran)")
-    self._thread.join()
+    if self._thread is not None:
+      self._thread.join()
+    elif self._out is None:
+      self._run(*self._args)
     ok, out = self._out
     if not ok:
       raise out
@@ -219,6 +223,62 @@ def config_hash(spec: config_lib.RunSpec) -> str:
   return hashlib.sha256(json.dumps(results.jsonable(spec.to_dict()), sort_keys=True).encode()).hexdigest()
 
 
+def _padded(idx, size):
+  return np.concatenate([idx, idx[-1] + 1 + np.arange(size - len(idx))]) if len(idx) < size else idx
+
+
+def first_batch_size(n: int, batch_size: int | None = None) -> int:
+  """The batch run_episodes compiles first for n episodes: the user's, else
+  default_batch_size's guess; whole worlds per device."""
+  bs = int(min(n, batch_size)) if batch_size else default_batch_size(n)
+  ndev = jax.device_count()           # of every process in a multi-process run
+  return -(-bs // ndev) * ndev        # the padding is dropped
+
+
+def _programs(spec: config_lib.RunSpec, solvable: bool):
+  env = envs.env_for(spec)
+  fns = envs.solver_for(env, spec.scenario_config) if solvable else None
+  # worlds and plans: one prelude per env, whatever the controller
+  return env, envs.runner(env, spec.policy), envs.prelude(env), fns
+
+
+def _submit(pool, spec, seed, idx, size, run, prelude, fns):
+  """Futures of the prelude's, the rollout's and the solvability columns'
+  (or None) programs for the batch of episodes `idx` padded to `size`,
+  compiled (envs.compiled) in `pool`, the latter two from the prelude's
+  output shapes."""
+  pad = _padded(idx, size)
+  keys, eps = rollout.episode_keys(seed, pad), jnp.asarray(pad, jnp.int32)
+  worlds, plans = jax.eval_shape(prelude, keys, eps, spec.scenario_config)
+  shaped = (spec.params, keys, spec.scenario_config, spec.env_config, worlds, eps, plans)
+  p = pool.submit(envs.compiled, prelude, keys, eps, spec.scenario_config)
+  r = pool.submit(envs.compiled, run, *shaped)
+  c = pool.submit(envs.compiled, fns[1], worlds, spec.scenario_config) if fns is not None else None
+  return p, r, c
+
+
+_AHEAD = concurrent.futures.ThreadPoolExecutor(max(1, (os.cpu_count() or 2) // 2),
+                                               thread_name_prefix="batchnav-ahead")
+AHEAD_WORKERS = _AHEAD._max_workers
+
+
+def prepare(spec: config_lib.RunSpec, num_episodes: int, seed: int, batch_size: int | None = None,
+            solvable: bool = True) -> list | None:
+  """Starts compiling, in background threads (AHEAD_WORKERS of them, half
+  the host's cores), the programs `run_episodes(spec, arange(num_episodes),
+  seed, batch_size, solvable=solvable)` will ask for first, so that a run
+  of several evaluations (a leaderboard's entries) compiles the next ones
+  while this one runs. Returns the futures (None where nothing is compiled
+  ahead: several devices or processes). Errors surface in run_episodes."""
+  if not (envs.single_device() and envs.compile_beside()):
+    return None
+  _, run, prelude, fns = _programs(spec, solvable)
+  size = first_batch_size(num_episodes, batch_size)
+  futs = [f for f in _submit(_AHEAD, spec, seed, np.arange(min(size, num_episodes)), size, run, prelude, fns)
+          if f is not None]
+  return futs
+
+
 def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
                  batch_size: int | None = None, progress: bool = False,
                  solvable: bool = True, first_worlds=None) -> tuple[dict, dict]:
@@ -233,54 +293,42 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   this with the same arguments: each batch is split over the global mesh,
   each process runs its share, and every process returns the records of all
   the episodes (gathered at the end of each batch)."""
-  env = envs.env_for(spec)
-  run = envs.runner(env, spec.policy)
-  prelude = envs.prelude(env)   # worlds and plans: one program per env, whatever the controller
+  env, run, prelude, fns = _programs(spec, solvable)
   episodes = np.asarray(episodes, np.int64)
   n = len(episodes)
-  bs = int(min(n, batch_size)) if batch_size else default_batch_size(n)
+  bs = first_batch_size(n, batch_size)
   ndev = jax.device_count()           # of every process in a multi-process run
-  bs = -(-bs // ndev) * ndev          # whole worlds per device; the padding is dropped
-
-  def padded(idx, size):
-    return np.concatenate([idx, idx[-1] + 1 + np.arange(size - len(idx))]) if len(idx) < size else idx
-
   hook = [first_worlds] if first_worlds is not None and not distributed.is_multiprocess() else []
   made = {}   # the last batch inputs() made, reused by the batch that asks for the same episodes
+  beside = envs.single_device() and envs.compile_beside()
 
   def inputs(idx, size):
     if made.get("key") == (int(idx[0]), len(idx), size):
       return made["args"]
-    pad = padded(idx, size)
+    pad = _padded(idx, size)
     keys = envs.shard_worlds(rollout.episode_keys(seed, pad))
     eps = envs.shard_worlds(jnp.asarray(pad, jnp.int32))
-    worlds, plans = prelude(keys, eps, spec.scenario_config)
+    make = envs.compiled(prelude, keys, eps, spec.scenario_config) if beside else prelude
+    worlds, plans = make(keys, eps, spec.scenario_config)
     if hook:   # the first call is the first batch's episodes (or a prefix of them: fit_batch's guess)
       hook.pop()(idx, keys, eps, worlds, plans)
     args = (spec.params, keys, spec.scenario_config, spec.env_config, worlds, eps, plans)
     made.update(key=(int(idx[0]), len(idx), size), args=args)
     return args
 
-  fns = envs.solver_for(env, spec.scenario_config) if solvable else None
-  beside = ndev == 1 and not distributed.is_multiprocess()
-
   def compile_at(size):
     """The rollout's and the solvability columns' programs at `size` worlds.
     On one device they compile in two threads from the prelude's output
     shapes while this thread compiles and runs the prelude for the first
-    batch: three compiles at once, not one after another."""
+    batch: three compiles at once, not one after another (and none where
+    `prepare` compiled them already)."""
     idx = episodes[:size]
     if not beside:
       args = inputs(idx, size)
       return (envs.compiled(run, *args),
               envs.compiled(fns[1], args[4], spec.scenario_config) if fns is not None else None)
-    pad = padded(idx, size)
-    keys, eps = rollout.episode_keys(seed, pad), jnp.asarray(pad, jnp.int32)
-    worlds, plans = jax.eval_shape(prelude, keys, eps, spec.scenario_config)
-    shaped = (spec.params, keys, spec.scenario_config, spec.env_config, worlds, eps, plans)
     with concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="batchnav-compile") as pool:
-      r = pool.submit(envs.compiled, run, *shaped)
-      c = pool.submit(envs.compiled, fns[1], worlds, spec.scenario_config) if fns is not None else None
+      r, c = _submit(pool, spec, seed, idx, size, run, prelude, fns)[1:]
       inputs(idx, size)
       return r.result(), c.result() if c is not None else None
 

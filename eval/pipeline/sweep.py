@@ -21,6 +21,7 @@ At the end DIR/sweep.parquet (one row per cell x episode) and DIR/sweep.json
 """
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import itertools
 import os
@@ -201,6 +202,17 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
   # (envs.prelude, the program evaluations share) and the grid program does not compile them.
   shared = _same_scenario(sw)
   worlds = plans = shared_extra = None
+  program = grid_run
+  pool = None
+  if shared and todo and envs.single_device() and envs.compile_beside():
+    # the grid program compiles in a thread from the prelude's output shapes while the prelude
+    # and the shortest-path columns compile and run here
+    cs = [sw.cells[todo[0]]] * per_call
+    shapes = jax.eval_shape(envs.prelude(env), keys, episodes, sw.base.scenario_config)
+    pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="batchnav-compile")
+    program = pool.submit(envs.compiled, grid_run, _stack([c.params for c in cs]), keys,
+                          _stack([c.scenario_config for c in cs]), _stack([c.env_config for c in cs]),
+                          shapes[0], episodes, shapes[1])
   if shared and todo:
     worlds, plans = envs.prelude(env)(keys, episodes, sw.base.scenario_config)
     shared_extra = envs.solvability_columns(env, keys, sw.base.scenario_config, episodes, worlds)
@@ -212,11 +224,14 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
     bar = tqdm(total=len(sw.cells), initial=len(sw.cells) - len(todo), unit="cell",
                file=sys.stderr, desc="cells", leave=False)
   t0 = time.perf_counter()
+  if pool is not None:   # the first call's compile, in the wall time as before
+    program = program.result()
+    pool.shutdown()
   for start in range(0, len(todo), per_call):
     chunk = todo[start:start + per_call]
     padded = chunk + [chunk[-1]] * (per_call - len(chunk))
     cs = [sw.cells[i] for i in padded]
-    recs = grid_run(_stack([c.params for c in cs]), keys, _stack([c.scenario_config for c in cs]),
+    recs = program(_stack([c.params for c in cs]), keys, _stack([c.scenario_config for c in cs]),
                     _stack([c.env_config for c in cs]), worlds, episodes, plans)
     recs = distributed.gather(recs).columns()
     for j, i in enumerate(chunk):

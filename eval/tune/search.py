@@ -660,6 +660,8 @@ def run(task: Task, out: str, overwrite: bool = False, progress: bool = False,
   t_all = time.perf_counter()
   _prepare(out, task, overwrite)
   evaluate = rollout_evaluator(task)
+  # the held-out programs compile in a background thread while the first generations run
+  evaluation.prepare(task.held_out_spec, task.held_out, task.seed)
 
   def each(g, rows):
     write_progress(out, rows, task)
