@@ -233,25 +233,30 @@ def run(pl: Plan, out: str, batch_size: int | None = None, log=None, rerun=()) -
   todo = [k for k, d in zip(keys, done) if not d]
   lead = distributed.is_coordinator()
   t0 = time.perf_counter()
-  for i, (s, p) in enumerate(todo):
-    spec = pl.entries[(s, p)]
-    te = time.perf_counter()
-    # the next AHEAD_WORKERS entries' programs compile in background threads while this one runs
-    window = todo[1:1 + AHEAD_WORKERS] if i == 0 else todo[i + AHEAD_WORKERS:i + AHEAD_WORKERS + 1]
-    for ahead in window:
-      prepare(pl.entries[ahead], pl.num_episodes, pl.seed, batch_size)
-    rec, timing = run_episodes(spec, np.arange(pl.num_episodes), pl.seed, batch_size)
-    if not lead:
-      continue
-    summary = build_summary(spec, rec, pl.seed, timing)
-    d = entry_dir(out, s, p)
-    os.makedirs(d, exist_ok=True)
-    results.write_parquet(os.path.join(d, "episodes.parquet"), rec)
-    results.write_json(os.path.join(d, "summary.json"), summary)
-    if log is not None:
-      sr = summary["outcomes"]["success"]["rate"]
-      log(f"[{i + 1}/{len(todo)}] {p} on {s}: success {sr:.3f} "
-          f"({time.perf_counter() - te:.1f} s)")
+  prepared = []
+  try:
+    for i, (s, p) in enumerate(todo):
+      spec = pl.entries[(s, p)]
+      te = time.perf_counter()
+      # the next AHEAD_WORKERS entries' programs compile in background threads while this one runs
+      window = todo[1:1 + AHEAD_WORKERS] if i == 0 else todo[i + AHEAD_WORKERS:i + AHEAD_WORKERS + 1]
+      for ahead in window:
+        prepared += prepare(pl.entries[ahead], pl.num_episodes, pl.seed, batch_size) or []
+      rec, timing = run_episodes(spec, np.arange(pl.num_episodes), pl.seed, batch_size)
+      if not lead:
+        continue
+      summary = build_summary(spec, rec, pl.seed, timing)
+      d = entry_dir(out, s, p)
+      os.makedirs(d, exist_ok=True)
+      results.write_parquet(os.path.join(d, "episodes.parquet"), rec)
+      results.write_json(os.path.join(d, "summary.json"), summary)
+      if log is not None:
+        sr = summary["outcomes"]["success"]["rate"]
+        log(f"[{i + 1}/{len(todo)}] {p} on {s}: success {sr:.3f} "
+            f"({time.perf_counter() - te:.1f} s)")
+  finally:   # an interrupted board does not wait for compiles not yet started
+    for f in prepared:
+      f.cancel()
   if not lead:
     return None
   board = finalize(pl, out, time.perf_counter() - t0, len(todo))

@@ -29,7 +29,7 @@ SOLVER_CELL = planning.PLAN_CELL  # [m] solvability grid
 
 _COMPILED: collections.OrderedDict = collections.OrderedDict()   # key -> Future of the program
 _COMPILED_LOCK = threading.Lock()
-COMPILED_KEEP = 32   # programs kept per process
+COMPILED_KEEP = 32   # programs kept per process (a leaderboard's 8 entries ahead and the current: 27)
 
 
 def compiled(fn, *args):

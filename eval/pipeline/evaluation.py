@@ -257,15 +257,16 @@ def _submit(pool, spec, seed, idx, size, run, prelude, fns):
   return p, r, c
 
 
-_AHEAD = concurrent.futures.ThreadPoolExecutor(max(1, (os.cpu_count() or 2) // 2),
-                                               thread_name_prefix="batchnav-ahead")
-AHEAD_WORKERS = _AHEAD._max_workers
+# Half the host's cores, at most 8: a leaderboard prepares this many entries ahead, and their
+# programs (3 each) stay within envs.COMPILED_KEEP beside the running one's.
+AHEAD_WORKERS = min(8, max(1, (os.cpu_count() or 2) // 2))
+_AHEAD = concurrent.futures.ThreadPoolExecutor(AHEAD_WORKERS, thread_name_prefix="batchnav-ahead")
 
 
 def prepare(spec: config_lib.RunSpec, num_episodes: int, seed: int, batch_size: int | None = None,
             solvable: bool = True) -> list | None:
   """Starts compiling, in background threads (AHEAD_WORKERS of them, half
-  the host's cores), the programs `run_episodes(spec, arange(num_episodes),
+  the host's cores, at most 8), the programs `run_episodes(spec, arange(num_episodes),
   seed, batch_size, solvable=solvable)` will ask for first, so that a run
   of several evaluations (a leaderboard's entries) compiles the next ones
   while this one runs. Returns the futures (None where nothing is compiled

@@ -661,7 +661,7 @@ def run(task: Task, out: str, overwrite: bool = False, progress: bool = False,
   _prepare(out, task, overwrite)
   evaluate = rollout_evaluator(task)
   # the held-out programs compile in a background thread while the first generations run
-  evaluation.prepare(task.held_out_spec, task.held_out, task.seed)
+  prepared = evaluation.prepare(task.held_out_spec, task.held_out, task.seed) or []
 
   def each(g, rows):
     write_progress(out, rows, task)
@@ -669,9 +669,14 @@ def run(task: Task, out: str, overwrite: bool = False, progress: bool = False,
       on_generation(g, rows)
 
   t0 = time.perf_counter()
-  res = optimize(evaluate, task.space, task.population, task.generations, task.seed, task.sigma,
-                 checkpoint=os.path.join(out, CHECKPOINT), on_generation=each, log=log,
-                 check=held_out_checker(task), check_every=task.held_out_every)
+  try:
+    res = optimize(evaluate, task.space, task.population, task.generations, task.seed, task.sigma,
+                   checkpoint=os.path.join(out, CHECKPOINT), on_generation=each, log=log,
+                   check=held_out_checker(task), check_every=task.held_out_every)
+  except BaseException:   # an interrupted search does not wait for compiles not yet started
+    for f in prepared:
+      f.cancel()
+    raise
   search_wall = time.perf_counter() - t0
   write_progress(out, res.rows, task)
   x_tuned, p_tuned, selection = _select(task, res)
