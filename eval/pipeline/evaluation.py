@@ -319,10 +319,11 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
 
   def compile_at(size):
     """The rollout's and the solvability columns' programs at `size` worlds.
-    On one device they compile in two threads from the prelude's output
-    shapes while this thread compiles and runs the prelude for the first
-    batch: three compiles at once, not one after another (and none where
-    `prepare` compiled them already)."""
+    On one device the prelude and the rollout (from the prelude's output
+    shapes) compile in two threads at once, then the solvability columns
+    beside the rollout, instead of one after another, while this thread
+    waits to run the prelude for the first batch (and nothing compiles
+    where `prepare` compiled them already)."""
     idx = episodes[:size]
     if not beside:
       args = inputs(idx, size)
