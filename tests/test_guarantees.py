@@ -60,12 +60,13 @@ def test_batch_size_independence(short_spec, planar_spec):
   assert sum(metrics.outcome_counts(big["outcome"]).values()) == 1024
 
 
-def test_prepared_programs_are_the_ones_the_run_uses(planar_spec):
+def test_prepared_programs_are_the_ones_the_run_uses(planar_spec, monkeypatch):
   """evaluation.prepare (what a leaderboard calls for its next entries)
   compiles in background threads the very programs run_episodes then asks
   for: a run started while they compile shares each compile (one program
   object per program, whichever thread compiled it), and its records are
   a plain run's."""
+  monkeypatch.setenv("BATCHNAV_COMPILE_AHEAD", "1")   # whatever the suite's environment says
   ref, _ = evaluation.run_episodes(planar_spec, np.arange(7), 0)
   envs._COMPILED.clear()      # a fresh process's view (the compiles themselves may come from the disk cache)
   futs = evaluation.prepare(planar_spec, 7, 0)
@@ -74,6 +75,24 @@ def test_prepared_programs_are_the_ones_the_run_uses(planar_spec):
   programs = {id(f.result()) for f in futs}
   assert programs == {id(f.result()) for f in envs._COMPILED.values()}
   _same(ref, rec)
+
+
+def test_thread_local_jax_context_compiles_in_the_callers_thread(planar_spec, monkeypatch):
+  """Inside a thread-local jax context (`with jax.default_device(cpu)` in a
+  user's test on a GPU host), which background threads do not see, nothing
+  compiles ahead or beside, and a program compiled outside the context is
+  not handed out inside it (nor the other way round)."""
+  monkeypatch.setenv("BATCHNAV_COMPILE_AHEAD", "1")
+  cpu = jax.devices("cpu")[0]
+  assert envs.compile_beside()
+  with jax.default_device(cpu):
+    assert not envs.compile_beside()
+    assert evaluation.prepare(planar_spec, 7, 0) is None
+  f, x = jax.jit(lambda v: v + 1), jnp.ones(3)
+  outside = envs.compiled(f, x)
+  with jax.default_device(cpu):
+    inside = envs.compiled(f, x)
+  assert inside is not outside and envs.compiled(f, x) is outside
 
 
 SHIPPED = policies.names() + ("subsumption(state_machine)", "ppo:assets/policies/ppo_clutter")

@@ -4,6 +4,7 @@ in a traceback. None of these compiles anything."""
 import json
 import os
 
+import jax
 import numpy as np
 import pytest
 
@@ -32,6 +33,13 @@ def _one_line_exit_2(argv, field, capsys):
 def test_seeds_and_episode_indices_never_wrap(argv, field, tmp_path, capsys):
   err = _one_line_exit_2(argv + ["--out", str(tmp_path / "o"), "--quiet"], field, capsys)
   assert "4294967295" in err
+
+
+def test_x64_is_one_line(tmp_path, capsys):
+  """batchnav's programs are float32: with jax's x64 on (a test suite's
+  setting), a run says so instead of failing deep in the rollout's trace."""
+  with jax.enable_x64(True):
+    _one_line_exit_2(["eval", "--out", str(tmp_path / "o"), "--quiet"], "jax_enable_x64", capsys)
 
 
 @pytest.mark.parametrize("n", ["0", "-3"])

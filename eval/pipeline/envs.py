@@ -17,6 +17,7 @@ import threading
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax._src import config as jax_config   # trace_context: the thread's jax settings, as jit's cache keys them
 
 import policies
 from eval.pipeline import distributed, rollout
@@ -38,9 +39,13 @@ def compiled(fn, *args):
   evaluations of one configuration share the compile, as repeated calls of
   `fn` share jit's own cache. Thread-safe: a caller asking for a program
   another thread is compiling waits for that compile instead of starting
-  its own (evaluation.prepare compiles in background threads)."""
+  its own (evaluation.prepare compiles in background threads). Keyed, as
+  jit's cache is, also on the calling thread's jax settings (x64, the
+  default device, ...): a program compiled under other settings is not
+  handed out."""
   leaves, tree = jax.tree.flatten(args)
-  key = (fn, tree, tuple((jax.api_util.shaped_abstractify(x), getattr(x, "sharding", None)) for x in leaves))
+  key = (fn, tree, tuple((jax.api_util.shaped_abstractify(x), getattr(x, "sharding", None)) for x in leaves),
+         jax_config.trace_context())
   with _COMPILED_LOCK:
     fut = _COMPILED.get(key)
     mine = fut is None
@@ -163,9 +168,22 @@ def compile_beside() -> bool:
   side (evaluation.run_episodes, prepare and FigureRun; the sweep's grid):
   on, unless $BATCHNAV_COMPILE_AHEAD is 0 / off / false, which compiles
   each program when it is first called, one after another (the results are
-  the same; eval/experiments/compile_overlap.py measures the two)."""
+  the same; eval/experiments/compile_overlap.py measures the two). Off,
+  too, inside a thread-local jax context (`with jax.default_device(cpu)`,
+  `jax.enable_x64`, a mesh): other threads do not see it, so their programs
+  would be compiled for other devices or dtypes than the caller's."""
   v = os.environ.get("BATCHNAV_COMPILE_AHEAD", "1").strip().lower()
-  return v not in ("0", "off", "false", "no")
+  return v not in ("0", "off", "false", "no") and jax_config.trace_context() == _new_thread_context()
+
+
+def _new_thread_context():
+  """trace_context() as a new thread sees it: the process's global jax
+  settings without the calling thread's context managers."""
+  out = []
+  t = threading.Thread(target=lambda: out.append(jax_config.trace_context()), name="batchnav-context")
+  t.start()
+  t.join()
+  return out[0]
 
 
 def shard_worlds(x: jax.Array, devices=None) -> jax.Array:

@@ -11,6 +11,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Iterable
 
+import jax
+
 import policies
 from mjx_env import robots, scenarios, struct
 from mjx_env.env import EnvConfig
@@ -128,6 +130,9 @@ def apply(objs: dict[str, Any], key: str, text: str) -> dict[str, Any]:
 
 def resolve(scenario: str = "clutter", policy: str = "state_machine", robot: str | None = None,
             sets: Iterable[str] | dict = ()) -> RunSpec:
+  if jax.config.jax_enable_x64:   # else a dtype mismatch deep in the rollout's trace
+    raise ConfigError("jax_enable_x64 is on: batchnav's programs (worlds, physics, controllers) are float32; "
+                      "turn it off (JAX_ENABLE_X64=0, or outside jax.enable_x64())")
   cfg_cls, _ = scenarios.get(scenario)
   pol = policies.get(policy)
   pairs = list(sets.items()) if isinstance(sets, dict) else parse_sets(sets)
