@@ -13,9 +13,12 @@ The class is a brax `Env`: its State has pipeline_state / obs / reward / done
 from __future__ import annotations
 
 import abc
+import contextlib
+import contextvars
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 try:  # brax is pinned and installed; only its Env / State types are used here
   from brax.envs import base as brax_base
@@ -32,6 +35,7 @@ from mjx_env.kinematic_drive import limit_twist
 from mjx_env.observation import Observation
 from mjx_env.outcomes import (COLLISION, NUMERICAL_FAILURE, OUTCOMES, RUNNING, STUCK,  # noqa: F401
                               SUCCESS, TIMEOUT)
+from mjx_env import sensors
 from mjx_env.sensors import LidarNoise
 from mjx_env.world import World
 
@@ -166,6 +170,10 @@ if brax_base is None:  # pragma: no cover
     State, Env = _State, _Env
 
 
+INDEX_WIDTH_FRACTION = 0.75
+_LIDAR_GATE = contextvars.ContextVar("batchnav_lidar_gate", default=None)
+
+
 class NavEnv(brax_base.Env):
   """Differential-drive navigation in one scenario. Action: twist (v, w) in
   m/s and rad/s (or in [-1, 1]^2 with normalize_action, for learning).
@@ -178,7 +186,8 @@ class NavEnv(brax_base.Env):
   def __init__(self, scenario: str = "clutter", scenario_config=None,
                config: EnvConfig | None = None, normalize_action: bool = False,
                obs_bins: int = 36, reward_weights: RewardWeights | None = None,
-               obs_lidar_max: float = 0.0, obs_lidar_scale: str = "linear"):
+               obs_lidar_max: float = 0.0, obs_lidar_scale: str = "linear",
+               lidar_index: bool = True):
     cfg_cls, gen = scenarios.get(scenario)
     self.scenario = scenario
     self.scenario_config = cfg_cls() if scenario_config is None else scenario_config
@@ -197,6 +206,16 @@ class NavEnv(brax_base.Env):
     c = self.config
     self.drive = make_drive(self.robot, self.scenario_config.num_boxes, self.scenario_config.num_pillars,
                             c.drive, c.backend, c.physics_dt, c.solver_iterations, c.contact_slots)
+    # The lidar's tile index of box slots that are the same in every world
+    # (map scenarios; `lidar_index=False` casts against every box, as other
+    # scenarios do: the same readings, bit for bit, tests/test_lidar_index.py).
+    # Kept only where a tile's list is clearly shorter than the slots.
+    self.box_index = None
+    if lidar_index and self.info.box_index is not None:
+      idx = self.info.box_index(self.scenario_config, self.robot.lidar.range_max)
+      if idx is not None and idx.num_boxes == self.scenario_config.num_boxes \
+         and idx.width <= INDEX_WIDTH_FRACTION * idx.num_boxes:
+        self.box_index = idx
 
   # ---- brax Env interface -------------------------------------------------
   @property
@@ -366,10 +385,40 @@ class NavEnv(brax_base.Env):
     return sim.replace(physics=data, twist=twist, episode=ep, odom=odom, odom_distance=odist,
                        key=jnp.where(ep0.done, sim.key, key))
 
+  def lidar_gate(self, config: EnvConfig | None = None):
+    """Whether the lidar may cast against its tile's boxes (self.box_index):
+    no reading within range_max can come from beyond the index's reach
+    under config's lidar noise (sensors.needed_reach). A bool for concrete
+    noise; a traced bool for traced noise, unbatched where the config is
+    (one evaluation's), and reduced over a leading cell axis here where the
+    config carries one (a sweep's config_b: see `shared_lidar_gate`)."""
+    if self.box_index is None:
+      return False
+    c = self.config if config is None else config
+    need = sensors.needed_reach(self.robot.lidar.range_max, c.lidar_sigma_abs, c.lidar_sigma_rel)
+    if not isinstance(need, jax.Array):
+      return bool(np.all(need <= self.box_index.reach))
+    return jnp.all(need <= self.box_index.reach)
+
+  @contextlib.contextmanager
+  def shared_lidar_gate(self, config_b: EnvConfig):
+    """While tracing a program that vmaps this env's steps over cells of
+    configs (a sweep's grid), every scan uses the gate of all cells at once
+    (one unbatched bool, so one branch runs), not each cell's own (batched:
+    both branches would run under a select). The readings are the same."""
+    tok = _LIDAR_GATE.set(self.lidar_gate(config_b))
+    try:
+      yield
+    finally:
+      _LIDAR_GATE.reset(tok)
+
   def _observe(self, sim: SimState, c: EnvConfig) -> Observation:
+    gate = _LIDAR_GATE.get()
+    gate = self.lidar_gate(c) if gate is None else gate
     return obs_lib.observe(self.robot, sim.world, self.drive.pose(sim.physics), sim.episode.time,
                            sim.key, sim.noise, sim.imu_bias_rate, c.imu_sigma_yaw, sim.odom,
-                           sim.odom_distance, sim.twist, sim.plan, c.lidar_chunk)
+                           sim.odom_distance, sim.twist, sim.plan, c.lidar_chunk,
+                           self.box_index, gate)
 
 
 def _all_finite(tree) -> jax.Array:

@@ -48,11 +48,12 @@ class Observation:
 def observe(robot: RobotSpec, world: World, pose: jax.Array, t: jax.Array, key: jax.Array,
             noise: LidarNoise, imu_bias_rate: jax.Array, imu_sigma_yaw, odom: jax.Array,
             odom_distance: jax.Array, twist: jax.Array, path: jax.Array,
-            lidar_chunk: int = 0) -> Observation:
+            lidar_chunk: int = 0, box_index=None, use_index=False) -> Observation:
   """The observation at `pose` (3,) and time t; `key` is the episode's run key;
-  `path` the episode's plan in the odometry frame (fixed for the episode)."""
+  `path` the episode's plan in the odometry frame (fixed for the episode);
+  `box_index`, `use_index`: see sensors.lidar."""
   k_scan, k_imu = jax.random.split(jax.random.fold_in(key, 7))
-  scan = lidar(world, robot.lidar, pose, t, noise, k_scan, lidar_chunk)
+  scan = lidar(world, robot.lidar, pose, t, noise, k_scan, lidar_chunk, box_index, use_index)
   if robot.ranges is not None:
     rng = range_sensors(world, robot.ranges, pose, t)
   else:

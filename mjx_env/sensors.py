@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from mjx_env import geometry, struct
 from mjx_env.robots import LidarSpec, RangeSpec
@@ -65,6 +66,41 @@ def cast(world: World, origin: jax.Array, z: float, angles: jax.Array,
   return jnp.minimum(jnp.min(tb, -1, initial=jnp.inf), jnp.min(tp, -1, initial=jnp.inf))
 
 
+def cast_near(world: World, index, origin: jax.Array, z: float, angles: jax.Array,
+              t: jax.Array = 0.0) -> jax.Array:
+  """`cast` against the boxes of origin's tile in `index` (a
+  mjx_env.maps.lidar_index.BoxIndex of the world's box slots) and every
+  pillar: each ray's value is cast's, bit for bit, wherever cast's is within
+  index.reach, and beyond index.reach wherever cast's is. Shape: (R,)."""
+  dirs = jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1)
+  ix = jnp.clip(jnp.floor((origin[0] - index.x0) / index.tile), 0, index.nx - 1).astype(jnp.int32)
+  iy = jnp.clip(jnp.floor((origin[1] - index.y0) / index.tile), 0, index.ny - 1).astype(jnp.int32)
+  row = iy * index.nx + ix
+  ids = jnp.asarray(index.ids)[row]
+  live = (world.box_valid & (world.box_height > z))[ids] & jnp.asarray(index.valid)[row]
+  tb = geometry.ray_boxes(origin, dirs, box_pos_at(world, t)[ids], world.box_half[ids], world.box_yaw[ids])
+  tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius)
+  tb = jnp.where(live, tb, jnp.inf)
+  tp = jnp.where(world.pillar_valid & (world.pillar_height > z), tp, jnp.inf)
+  return jnp.minimum(jnp.min(tb, -1, initial=jnp.inf), jnp.min(tp, -1, initial=jnp.inf))
+
+
+# jax.random.normal's float32 draws lie within [-5.42, 5.23] (sqrt(2) erfinv of
+# its extreme uniforms); tests/test_lidar_index.py checks this bound.
+NORMAL_BOUND = 6.0
+
+
+def needed_reach(range_max: float, sigma_abs, sigma_rel):
+  """The distance beyond which no obstacle can read within range_max under
+  reading = r + (sigma_abs + sigma_rel r) n, |n| <= NORMAL_BOUND; +inf where
+  the noise could bring any distance in. A float, or an array where the
+  sigmas are traced."""
+  lib = jnp if isinstance(sigma_abs, jax.Array) or isinstance(sigma_rel, jax.Array) else np
+  shrink = 1.0 - NORMAL_BOUND * lib.asarray(sigma_rel, lib.float32)
+  top = float(range_max) * (1.0 + 1e-4) + 1e-4 + NORMAL_BOUND * lib.asarray(sigma_abs, lib.float32)
+  return lib.where(shrink > 1e-3, top / lib.maximum(shrink, 1e-3), lib.inf)
+
+
 def _chunks(x: jax.Array, chunk: int, fill) -> jax.Array:
   """(K, ...) -> (ceil(K / chunk), chunk, ...), padded with `fill`."""
   k = x.shape[0]
@@ -115,11 +151,25 @@ def lidar_geometry(spec: LidarSpec, pose: jax.Array, angle_offset=0.0):
 
 
 def lidar(world: World, spec: LidarSpec, pose: jax.Array, t: jax.Array,
-          noise: LidarNoise, key: jax.Array, chunk: int = 0) -> LaserScan:
+          noise: LidarNoise, key: jax.Array, chunk: int = 0, index=None,
+          use_index=False) -> LaserScan:
   """One scan at robot pose (x, y, yaw) and time t, with noise drawn from key
-  (`chunk`: see cast)."""
+  (`chunk`: see cast). With `index` (a lidar_index.BoxIndex of the world's
+  box slots), the scan casts against the pose's tile of boxes (cast_near)
+  where `use_index`, else against every box: the same readings whenever
+  needed_reach(spec.range_max, noise sigmas) <= index.reach, which is what
+  the caller's `use_index` says. A bool, or a traced bool the whole batch
+  shares (unbatched: one branch runs, not both under a select)."""
   origin, ang = lidar_geometry(spec, pose, noise.angle_offset)
-  r = cast(world, origin, spec.mount[2], ang, t, chunk)
+  z = spec.mount[2]
+  near = lambda: cast_near(world, index, origin, z, ang, t)
+  full = lambda: cast(world, origin, z, ang, t, chunk)
+  if index is None or use_index is False:
+    r = full()
+  elif use_index is True:
+    r = near()
+  else:
+    r = jax.lax.cond(use_index, near, full)
   k_n, k_d = jax.random.split(key)
   sigma = noise.sigma_abs + noise.sigma_rel * jnp.where(jnp.isfinite(r), r, 0.0)
   r = r + sigma * jax.random.normal(k_n, r.shape)

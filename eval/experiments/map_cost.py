@@ -4,6 +4,7 @@ map worlds against the default clutter world, on this machine's JAX device.
   .venv/bin/python -m eval.experiments.map_cost [--worlds 64] [--steps 20] [--backends planar,mjx] [--contact-slots K]
   .venv/bin/python -m eval.experiments.map_cost --lidar-check [--poses 50]
   .venv/bin/python -m eval.experiments.map_cost --parts [--worlds 16]
+  .venv/bin/python -m eval.experiments.map_cost --index [--worlds 16] [--backends planar,mjx] [--contact-slots K] [--out FILE.json]
 
 Prints one line per (scenario, backend): box / pillar slots, lidar ray-box
 pairs per scan, and milliseconds per control step of the batch (median of
@@ -12,6 +13,10 @@ pairs per scan, and milliseconds per control step of the batch (median of
 mj_multiRay on the exported world (mjcf.export_world) at --poses random
 admissible poses per shipped map, and prints the hit/miss agreement and the
 largest range difference.
+--index times each map's step with the lidar's tile index (the default,
+mjx_env/maps/lidar_index.py) and without it (every box slot), back to back
+in one process, and checks that the observations after the steps are
+bitwise the same.
 """
 from __future__ import annotations
 
@@ -29,11 +34,13 @@ CASES = (("clutter", {}), ("map", {"map": "turtlebot3_world"}), ("map", {"map": 
 
 
 def time_step(scenario: str, overrides: dict, backend: str, worlds: int, steps: int, repeats: int,
-              contact_slots: int = 0):
+              contact_slots: int = 0, lidar_index: bool = True, full: bool = False):
+  """(box slots, pillar slots, rays, ms per control step); with `full` also
+  the first call's seconds (compile included) and the final state."""
   cls, _ = scenarios.get(scenario)
   cfg = mjx_env.EnvConfig(backend=backend, contact_slots=contact_slots if backend == "mjx" else 0)
   cfg.check()
-  env = mjx_env.NavEnv(scenario, cls(**overrides), cfg)
+  env = mjx_env.NavEnv(scenario, cls(**overrides), cfg, lidar_index=lidar_index)
   reset = jax.jit(jax.vmap(env.reset))
   step = jax.jit(jax.vmap(env.step))
   s = reset(jax.random.split(jax.random.PRNGKey(0), worlds))
@@ -44,14 +51,53 @@ def time_step(scenario: str, overrides: dict, backend: str, worlds: int, steps: 
       s = step(s, act)
     return jax.block_until_ready(s)
 
+  t0 = time.perf_counter()
   s = run(s)                      # compile + warm-up
+  first = time.perf_counter() - t0
   times = []
   for _ in range(repeats):
     t = time.perf_counter()
     s = run(s)
     times.append((time.perf_counter() - t) / steps)
   sc = env.scenario_config
-  return sc.num_boxes, sc.num_pillars, env.robot.lidar.num_rays, 1e3 * statistics.median(times)
+  out = sc.num_boxes, sc.num_pillars, env.robot.lidar.num_rays, 1e3 * statistics.median(times)
+  return out + (first, s, env) if full else out
+
+
+def index_compare(worlds: int, steps: int, repeats: int, backends, out_path: str | None,
+                  contact_slots: int = 0) -> int:
+  """The map rows with and without the lidar's tile index, back to back."""
+  import numpy as np
+
+  from eval.output import results
+  rows = []
+  print(f"device: {jax.devices()[0].device_kind}, {worlds} worlds, control step = 10 physics steps")
+  for be in backends:
+    for scenario, ov in CASES[1:]:
+      got = {}
+      for on in (False, True):
+        nb, _, rays, ms, first, s, env = time_step(scenario, ov, be, worlds, steps, repeats, contact_slots,
+                                                   lidar_index=on, full=True)
+        got[on] = (ms, first, s, env)
+      same = all(np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
+                 for a, b in zip(jax.tree.leaves(got[False][2]), jax.tree.leaves(got[True][2])))
+      idx = got[True][3].box_index
+      row = {"backend": be, "map": ov["map"], "worlds": worlds, "boxes": nb, "rays": rays,
+             "contact_slots": contact_slots if be == "mjx" else 0,
+             "index_width": idx.width if idx is not None else None,
+             "ms_per_control_step_every_box": got[False][0], "ms_per_control_step_index": got[True][0],
+             "speedup": got[False][0] / got[True][0],
+             "first_call_s_every_box": got[False][1], "first_call_s_index": got[True][1],
+             "states_bitwise_same": bool(same)}
+      rows.append(row)
+      print(f"{be:7s} map({ov['map']:16s}) boxes {nb:5d} tile list {row['index_width'] or '-':>5}"
+            f"  every box {row['ms_per_control_step_every_box']:8.2f} ms, index {row['ms_per_control_step_index']:8.2f} ms"
+            f" ({row['speedup']:.2f}x); first call {row['first_call_s_every_box']:.1f} s / "
+            f"{row['first_call_s_index']:.1f} s; same states: {same}", flush=True)
+  if out_path:
+    results.write_json(out_path, {"rows": rows, "steps": steps, "repeats": repeats,
+                                  "device": str(jax.devices()[0]), "versions": results.versions()})
+  return 0 if all(r["states_bitwise_same"] for r in rows) else 1
 
 
 def parts(worlds: int, repeats: int = 10) -> None:
@@ -128,6 +174,9 @@ def parser() -> argparse.ArgumentParser:
   ap.add_argument("--lidar-check", action="store_true")
   ap.add_argument("--poses", type=int, default=50)
   ap.add_argument("--parts", action="store_true", help="time the lidar scan and contact query alone")
+  ap.add_argument("--index", action="store_true",
+                  help="the map rows with and without the lidar's tile index, back to back")
+  ap.add_argument("--out", default=None, help="JSON file for --index's rows, with versions and device")
   return ap
 
 
@@ -139,6 +188,8 @@ def main(argv=None) -> int:
   if a.lidar_check:
     lidar_check(a.poses)
     return 0
+  if a.index:
+    return index_compare(a.worlds, a.steps, a.repeats, a.backends.split(","), a.out, a.contact_slots)
   print(f"device: {jax.devices()[0].device_kind}, {a.worlds} worlds, control step = 10 physics steps")
   for be in a.backends.split(","):
     for scenario, ov in CASES:

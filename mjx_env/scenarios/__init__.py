@@ -46,6 +46,9 @@ class ScenarioInfo:
   backdrop         cfg -> {image, extent, lo, hi} or None: a picture drawn
                    under the worlds in plots instead of their boxes (map:
                    the occupancy grid), with the view limits
+  box_index        (cfg, range_max) -> mjx_env.maps.lidar_index.BoxIndex or
+                   None: which box slots a lidar can see from each tile, for
+                   scenarios whose box slots are the same in every world (map)
   """
   episode_indexed: bool = False
   robot_default: str | None = None
@@ -54,6 +57,7 @@ class ScenarioInfo:
   global_path: Callable | None = None
   annotate: Callable | None = None
   backdrop: Callable | None = None
+  box_index: Callable | None = None
 
 
 def info(name: str) -> ScenarioInfo:
@@ -66,7 +70,8 @@ def info(name: str) -> ScenarioInfo:
       shortest_path=getattr(mod, "shortest_path", None),
       global_path=getattr(mod, "global_path", None),
       annotate=getattr(mod, "annotate", None),
-      backdrop=getattr(mod, "backdrop", None))
+      backdrop=getattr(mod, "backdrop", None),
+      box_index=getattr(mod, "box_index", None))
 
 
 def get(name: str):

@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_env import maps, planning, struct
+from mjx_env.maps import lidar_index
 from mjx_env.scenarios import common
 from mjx_env.world import World, park
 
@@ -250,6 +251,12 @@ def generate(cfg: MapConfig, key: jax.Array, robot_radius: float) -> World:
       goal_is_line=jnp.asarray(False), goal_normal=jnp.array([1.0, 0.0], f32),
       trap=jnp.zeros((4, 2), f32), trap_valid=jnp.asarray(False))
   return park(world)
+
+
+def box_index(cfg: MapConfig, range_max: float):
+  """The lidar's tile index of the map's box slots (every world's are the
+  map's rectangles): mjx_env/maps/lidar_index.py."""
+  return lidar_index.of_map(cfg.geometry(), float(range_max))
 
 
 # ---- shortest path on the map's own grid ------------------------------------
