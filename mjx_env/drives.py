@@ -45,12 +45,15 @@ class Drive(Protocol):
 
 
 def make_drive(robot: RobotSpec, num_boxes: int, num_pillars: int, drive: str, backend: str,
-               physics_dt: float, solver_iterations: int, contact_slots: int = 0) -> Drive:
+               physics_dt: float, solver_iterations: int, contact_slots: int = 0,
+               box_index=None) -> Drive:
   """The drive for an EnvConfig's (drive, backend) pair; EnvConfig.check has
-  already refused the pairs that do not exist (wheeled on planar)."""
+  already refused the pairs that do not exist (wheeled on planar).
+  `box_index` (maps.lidar_index.BoxIndex of the box slots): the planar
+  backend's contact query tests its tile's boxes only (the same bits)."""
   args = (robot, num_boxes, num_pillars, physics_dt)
   if drive == "wheeled":
     return WheeledDrive(*args)
   if backend == "planar":
-    return PlanarBackend(*args)
+    return PlanarBackend(*args, box_index=box_index)
   return KinematicDrive(*args, iterations=solver_iterations, contact_slots=contact_slots)

@@ -204,18 +204,20 @@ class NavEnv(brax_base.Env):
     self.reward_weights = RewardWeights() if reward_weights is None else reward_weights
     struct.validate(self.reward_weights, "reward.")
     c = self.config
-    self.drive = make_drive(self.robot, self.scenario_config.num_boxes, self.scenario_config.num_pillars,
-                            c.drive, c.backend, c.physics_dt, c.solver_iterations, c.contact_slots)
-    # The lidar's tile index of box slots that are the same in every world
-    # (map scenarios; `lidar_index=False` casts against every box, as other
-    # scenarios do: the same readings, bit for bit, tests/test_lidar_index.py).
-    # Kept only where a tile's list is clearly shorter than the slots.
+    # The tile index of box slots that are the same in every world (map
+    # scenarios): the lidar and the planar contact query test a tile's boxes
+    # (`lidar_index=False`: every box, as other scenarios do; the same bits,
+    # tests/test_lidar_index.py). Kept only where a tile's list is clearly
+    # shorter than the slots.
     self.box_index = None
     if lidar_index and self.info.box_index is not None:
       idx = self.info.box_index(self.scenario_config, self.robot.lidar.range_max)
       if idx is not None and idx.num_boxes == self.scenario_config.num_boxes \
          and idx.width <= INDEX_WIDTH_FRACTION * idx.num_boxes:
         self.box_index = idx
+    self.drive = make_drive(self.robot, self.scenario_config.num_boxes, self.scenario_config.num_pillars,
+                            c.drive, c.backend, c.physics_dt, c.solver_iterations, c.contact_slots,
+                            self.box_index)
 
   # ---- brax Env interface -------------------------------------------------
   @property

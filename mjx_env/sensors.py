@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_env import geometry, struct
+from mjx_env.maps import lidar_index
 from mjx_env.robots import LidarSpec, RangeSpec
 from mjx_env.world import World, box_pos_at
 
@@ -73,11 +74,8 @@ def cast_near(world: World, index, origin: jax.Array, z: float, angles: jax.Arra
   pillar: each ray's value is cast's, bit for bit, wherever cast's is within
   index.reach, and beyond index.reach wherever cast's is. Shape: (R,)."""
   dirs = jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1)
-  ix = jnp.clip(jnp.floor((origin[0] - index.x0) / index.tile), 0, index.nx - 1).astype(jnp.int32)
-  iy = jnp.clip(jnp.floor((origin[1] - index.y0) / index.tile), 0, index.ny - 1).astype(jnp.int32)
-  row = iy * index.nx + ix
-  ids = jnp.asarray(index.ids)[row]
-  live = (world.box_valid & (world.box_height > z))[ids] & jnp.asarray(index.valid)[row]
+  ids, ok = lidar_index.rows(index, origin)
+  live = (world.box_valid & (world.box_height > z))[ids] & ok
   tb = geometry.ray_boxes(origin, dirs, box_pos_at(world, t)[ids], world.box_half[ids], world.box_yaw[ids])
   tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius)
   tb = jnp.where(live, tb, jnp.inf)

@@ -74,6 +74,28 @@ def test_cast_near_is_cast_bit_for_bit(depot):
   assert np.all(near[~within] > idx.reach)
 
 
+def test_contact_query_is_the_same_near_obstacles(depot):
+  """The planar backend's nearest-obstacle query on a tile's boxes gives
+  every box's (distance, gradient) bit for bit wherever the nearest lies
+  within reach (a contact push needs it within the robot's radius), at
+  points on, near and inside the walls and in the open."""
+  from mjx_env import planar_backend
+  w, idx = depot
+  geo = DEPOT.geometry()
+  rng = np.random.default_rng(4)
+  corners = geo.box_pos[rng.integers(0, len(geo.box_pos), 512)] + geo.box_half[rng.integers(0, 1134, 512)] * \
+      rng.choice([-1.0, 1.0], (512, 2))
+  pts = np.concatenate([corners + rng.normal(0, 0.05, (512, 2)),
+                        rng.uniform(geo.box_pos.min(0) - 5, geo.box_pos.max(0) + 5, (256, 2))]).astype(np.float32)
+  near = lambda index: jax.jit(jax.vmap(lambda p: planar_backend._nearest(w, p, 0.0, index)))(jnp.asarray(pts))
+  (d0, g0), (d1, g1) = near(None), near(idx)
+  within = np.asarray(d0) <= idx.reach
+  assert within.mean() > 0.6 and (np.asarray(d0) < ROB.radius).sum() > 100
+  np.testing.assert_array_equal(np.asarray(d1)[within], np.asarray(d0)[within])
+  np.testing.assert_array_equal(np.asarray(g1)[within], np.asarray(g0)[within])
+  assert np.all(np.asarray(d1)[~within] > idx.reach)
+
+
 def test_noise_decides_whether_the_index_is_used(depot):
   """The scan with noise reads the same through the index; noise that could
   bring a reading in from beyond reach turns the index off."""

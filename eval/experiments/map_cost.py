@@ -33,10 +33,9 @@ from mjx_env import scenarios
 CASES = (("clutter", {}), ("map", {"map": "turtlebot3_world"}), ("map", {"map": "depot"}))
 
 
-def time_step(scenario: str, overrides: dict, backend: str, worlds: int, steps: int, repeats: int,
-              contact_slots: int = 0, lidar_index: bool = True, full: bool = False):
-  """(box slots, pillar slots, rays, ms per control step); with `full` also
-  the first call's seconds (compile included) and the final state."""
+def _stepper(scenario: str, overrides: dict, backend: str, worlds: int, steps: int,
+             contact_slots: int = 0, lidar_index: bool = True):
+  """(env, run, state): run(state) takes `steps` control steps of the batch."""
   cls, _ = scenarios.get(scenario)
   cfg = mjx_env.EnvConfig(backend=backend, contact_slots=contact_slots if backend == "mjx" else 0)
   cfg.check()
@@ -50,23 +49,32 @@ def time_step(scenario: str, overrides: dict, backend: str, worlds: int, steps: 
     for _ in range(steps):
       s = step(s, act)
     return jax.block_until_ready(s)
+  return env, run, s
 
-  t0 = time.perf_counter()
+
+def _timed(run, s):
+  t = time.perf_counter()
+  s = run(s)
+  return time.perf_counter() - t, s
+
+
+def time_step(scenario: str, overrides: dict, backend: str, worlds: int, steps: int, repeats: int,
+              contact_slots: int = 0):
+  env, run, s = _stepper(scenario, overrides, backend, worlds, steps, contact_slots)
   s = run(s)                      # compile + warm-up
-  first = time.perf_counter() - t0
   times = []
   for _ in range(repeats):
-    t = time.perf_counter()
-    s = run(s)
-    times.append((time.perf_counter() - t) / steps)
+    dt, s = _timed(run, s)
+    times.append(dt / steps)
   sc = env.scenario_config
-  out = sc.num_boxes, sc.num_pillars, env.robot.lidar.num_rays, 1e3 * statistics.median(times)
-  return out + (first, s, env) if full else out
+  return sc.num_boxes, sc.num_pillars, env.robot.lidar.num_rays, 1e3 * statistics.median(times)
 
 
 def index_compare(worlds: int, steps: int, repeats: int, backends, out_path: str | None,
                   contact_slots: int = 0) -> int:
-  """The map rows with and without the lidar's tile index, back to back."""
+  """The map rows with and without the lidar's tile index: both compiled,
+  then timed alternately (every box, index, every box, ...) so that the
+  machine's drift falls on both alike; medians of `repeats` each."""
   import numpy as np
 
   from eval.output import results
@@ -76,26 +84,34 @@ def index_compare(worlds: int, steps: int, repeats: int, backends, out_path: str
     for scenario, ov in CASES[1:]:
       got = {}
       for on in (False, True):
-        nb, _, rays, ms, first, s, env = time_step(scenario, ov, be, worlds, steps, repeats, contact_slots,
-                                                   lidar_index=on, full=True)
-        got[on] = (ms, first, s, env)
+        env, run, s = _stepper(scenario, ov, be, worlds, steps, contact_slots, lidar_index=on)
+        first, s = _timed(run, s)      # compile + warm-up
+        got[on] = {"env": env, "run": run, "state": s, "first": first, "times": []}
+      for _ in range(repeats):
+        for on in (False, True):
+          g = got[on]
+          dt, g["state"] = _timed(g["run"], g["state"])
+          g["times"].append(1e3 * dt / steps)
+      ms = {on: statistics.median(got[on]["times"]) for on in got}
       same = all(np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
-                 for a, b in zip(jax.tree.leaves(got[False][2]), jax.tree.leaves(got[True][2])))
-      idx = got[True][3].box_index
-      row = {"backend": be, "map": ov["map"], "worlds": worlds, "boxes": nb, "rays": rays,
-             "contact_slots": contact_slots if be == "mjx" else 0,
+                 for a, b in zip(jax.tree.leaves(got[False]["state"]), jax.tree.leaves(got[True]["state"])))
+      env = got[True]["env"]
+      idx = env.box_index
+      row = {"backend": be, "map": ov["map"], "worlds": worlds, "boxes": env.scenario_config.num_boxes,
+             "rays": env.robot.lidar.num_rays, "contact_slots": contact_slots if be == "mjx" else 0,
              "index_width": idx.width if idx is not None else None,
-             "ms_per_control_step_every_box": got[False][0], "ms_per_control_step_index": got[True][0],
-             "speedup": got[False][0] / got[True][0],
-             "first_call_s_every_box": got[False][1], "first_call_s_index": got[True][1],
+             "ms_per_control_step_every_box": ms[False], "ms_per_control_step_index": ms[True],
+             "speedup": ms[False] / ms[True],
+             "first_call_s_every_box": got[False]["first"], "first_call_s_index": got[True]["first"],
              "states_bitwise_same": bool(same)}
       rows.append(row)
-      print(f"{be:7s} map({ov['map']:16s}) boxes {nb:5d} tile list {row['index_width'] or '-':>5}"
-            f"  every box {row['ms_per_control_step_every_box']:8.2f} ms, index {row['ms_per_control_step_index']:8.2f} ms"
-            f" ({row['speedup']:.2f}x); first call {row['first_call_s_every_box']:.1f} s / "
-            f"{row['first_call_s_index']:.1f} s; same states: {same}", flush=True)
+      print(f"{be:7s} map({ov['map']:16s}) boxes {row['boxes']:5d} tile list {row['index_width'] or '-':>5}"
+            f"  every box {ms[False]:8.2f} ms, index {ms[True]:8.2f} ms ({row['speedup']:.2f}x);"
+            f" first call {row['first_call_s_every_box']:.1f} s / {row['first_call_s_index']:.1f} s;"
+            f" same states: {same}", flush=True)
   if out_path:
     results.write_json(out_path, {"rows": rows, "steps": steps, "repeats": repeats,
+                                  "contact_slots": contact_slots,
                                   "device": str(jax.devices()[0]), "versions": results.versions()})
   return 0 if all(r["states_bitwise_same"] for r in rows) else 1
 
@@ -103,7 +119,7 @@ def index_compare(worlds: int, steps: int, repeats: int, backends, out_path: str
 def parts(worlds: int, repeats: int = 10) -> None:
   """Times the per-world pieces alone: one lidar scan (sensors.cast), the
   planar contact query (planar_drive._nearest) and the clearance."""
-  from mjx_env import planar_drive, robots, sensors, world as world_lib
+  from mjx_env import planar_backend, robots, sensors, world as world_lib
   rob = robots.get("turtlebot3_burger")
   ang = jnp.asarray(rob.lidar.angles())
   for scenario, ov in CASES:
@@ -111,7 +127,7 @@ def parts(worlds: int, repeats: int = 10) -> None:
     cfg = cls(**ov)
     ws = jax.jit(jax.vmap(lambda k: gen(cfg, k, rob.radius)))(jax.random.split(jax.random.PRNGKey(0), worlds))
     fns = {"lidar scan": jax.jit(jax.vmap(lambda w: sensors.cast(w, w.start[:2], rob.lidar.mount[2], ang + w.start[2]))),
-           "planar contact query": jax.jit(jax.vmap(lambda w: planar_drive._nearest(w, w.start[:2], 0.0))),
+           "planar contact query": jax.jit(jax.vmap(lambda w: planar_backend._nearest(w, w.start[:2], 0.0))),
            "clearance": jax.jit(jax.vmap(lambda w: world_lib.clearance(w, w.start[:2], rob.radius, 0.0)))}
     out = []
     for label, fn in fns.items():

@@ -24,6 +24,7 @@ import dataclasses
 import functools
 import math
 
+import jax.numpy as jnp
 import numpy as np
 
 TILE = 0.5   # [m]: finer tiles shorten the lists by little (within reach of every corner)
@@ -83,6 +84,16 @@ def build(box_pos: np.ndarray, box_half: np.ndarray, box_yaw: float, reach: floa
   ids = np.where(valid, order, 0).astype(np.int32)
   return BoxIndex(x0=float(x0), y0=float(y0), tile=float(tile), nx=nx, ny=ny, reach=float(reach),
                   num_boxes=k, ids=ids, valid=valid)
+
+
+def rows(index: BoxIndex, xy):
+  """In JAX: the box slots (L,) int32 of the tile holding xy (2,) (outside
+  the tiled square, the nearest edge tile) and which of them are real (L,)
+  bool."""
+  ix = jnp.clip(jnp.floor((xy[0] - index.x0) / index.tile), 0, index.nx - 1).astype(jnp.int32)
+  iy = jnp.clip(jnp.floor((xy[1] - index.y0) / index.tile), 0, index.ny - 1).astype(jnp.int32)
+  row = iy * index.nx + ix
+  return jnp.asarray(index.ids)[row], jnp.asarray(index.valid)[row]
 
 
 def reach_for(range_max: float) -> float:
