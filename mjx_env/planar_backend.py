@@ -43,7 +43,8 @@ def _nearest(world: World, xy: jax.Array, t, index=None) -> tuple[jax.Array, jax
   bpos, half, yaw, valid = box_pos_at(world, t), world.box_half, world.box_yaw, world.box_valid
   if index is not None:
     ids, ok = lidar_index.rows(index, xy)
-    bpos, half, yaw, valid = bpos[ids], half[ids], yaw[ids], valid[ids] & ok
+    # gathered once, apart (an optimization barrier), not again per use
+    bpos, half, yaw, valid = jax.lax.optimization_barrier((bpos[ids], half[ids], yaw[ids], valid[ids] & ok))
   local = geometry.to_local(xy, bpos, yaw)                            # (B, 2)
   q = jnp.abs(local) - half
   outside = jnp.maximum(q, 0.0)

@@ -76,11 +76,16 @@ def cast_near(world: World, index, origin: jax.Array, z: float, angles: jax.Arra
   dirs = jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1)
   ids, ok = lidar_index.rows(index, origin)
   live = (world.box_valid & (world.box_height > z))[ids] & ok
-  tb = geometry.ray_boxes(origin, dirs, box_pos_at(world, t)[ids], world.box_half[ids], world.box_yaw[ids])
+  # The tile's boxes gathered once, apart (an optimization barrier): fused
+  # into the (rays x boxes) test, every pair would gather again.
+  pos, half, yaw, live = jax.lax.optimization_barrier(
+      (box_pos_at(world, t)[ids], world.box_half[ids], world.box_yaw[ids], live))
+  tb = geometry.ray_boxes(origin, dirs, pos, half, yaw)
   tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius)
   tb = jnp.where(live, tb, jnp.inf)
   tp = jnp.where(world.pillar_valid & (world.pillar_height > z), tp, jnp.inf)
-  return jnp.minimum(jnp.min(tb, -1, initial=jnp.inf), jnp.min(tp, -1, initial=jnp.inf))
+  return jax.lax.optimization_barrier(
+      jnp.minimum(jnp.min(tb, -1, initial=jnp.inf), jnp.min(tp, -1, initial=jnp.inf)))
 
 
 # jax.random.normal's float32 draws lie within [-5.42, 5.23] (sqrt(2) erfinv of

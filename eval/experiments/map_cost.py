@@ -4,7 +4,7 @@ map worlds against the default clutter world, on this machine's JAX device.
   .venv/bin/python -m eval.experiments.map_cost [--worlds 64] [--steps 20] [--backends planar,mjx] [--contact-slots K]
   .venv/bin/python -m eval.experiments.map_cost --lidar-check [--poses 50]
   .venv/bin/python -m eval.experiments.map_cost --parts [--worlds 16]
-  .venv/bin/python -m eval.experiments.map_cost --index [--worlds 16] [--backends planar,mjx] [--contact-slots K] [--out FILE.json]
+  .venv/bin/python -m eval.experiments.map_cost --index [--worlds 16] [--seconds 20] [--repeats 5] [--backends planar,mjx] [--contact-slots K] [--out FILE.json]
 
 Prints one line per (scenario, backend): box / pillar slots, lidar ray-box
 pairs per scan, and milliseconds per control step of the batch (median of
@@ -13,14 +13,15 @@ pairs per scan, and milliseconds per control step of the batch (median of
 mj_multiRay on the exported world (mjcf.export_world) at --poses random
 admissible poses per shipped map, and prints the hit/miss agreement and the
 largest range difference.
---index times each map's step with the lidar's tile index (the default,
-mjx_env/maps/lidar_index.py) and without it (every box slot), back to back
-in one process, and checks that the observations after the steps are
-bitwise the same.
+--index times evaluation rollouts on each map (and on depot tiled 2 x 2)
+with the tile index (the default, mjx_env/maps/lidar_index.py) and without
+it (every box slot), alternately in one process, and checks that their
+episode records are bitwise the same.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -34,12 +35,12 @@ CASES = (("clutter", {}), ("map", {"map": "turtlebot3_world"}), ("map", {"map": 
 
 
 def _stepper(scenario: str, overrides: dict, backend: str, worlds: int, steps: int,
-             contact_slots: int = 0, lidar_index: bool = True):
+             contact_slots: int = 0):
   """(env, run, state): run(state) takes `steps` control steps of the batch."""
   cls, _ = scenarios.get(scenario)
   cfg = mjx_env.EnvConfig(backend=backend, contact_slots=contact_slots if backend == "mjx" else 0)
   cfg.check()
-  env = mjx_env.NavEnv(scenario, cls(**overrides), cfg, lidar_index=lidar_index)
+  env = mjx_env.NavEnv(scenario, cls(**overrides), cfg)
   reset = jax.jit(jax.vmap(env.reset))
   step = jax.jit(jax.vmap(env.step))
   s = reset(jax.random.split(jax.random.PRNGKey(0), worlds))
@@ -70,50 +71,86 @@ def time_step(scenario: str, overrides: dict, backend: str, worlds: int, steps: 
   return sc.num_boxes, sc.num_pillars, env.robot.lidar.num_rays, 1e3 * statistics.median(times)
 
 
-def index_compare(worlds: int, steps: int, repeats: int, backends, out_path: str | None,
+def _tiled_depot(d: str) -> str:
+  """A map four times depot's area (its image tiled 2 x 2, 4,524
+  rectangles), written into directory d: the index's case of a building-
+  sized map. Returns its YAML path."""
+  import numpy as np
+  from PIL import Image
+
+  from mjx_env import maps
+  src = maps.resolve("depot")
+  img = np.asarray(Image.open(os.path.join(os.path.dirname(src), "depot.pgm")))
+  Image.fromarray(np.block([[img, img], [img, img]])).save(os.path.join(d, "depot_2x2.pgm"))
+  text = open(src).read().replace("image: depot.pgm", "image: depot_2x2.pgm")
+  path = os.path.join(d, "depot_2x2.yaml")
+  with open(path, "w") as f:
+    f.write(text)
+  return path
+
+
+def index_compare(worlds: int, seconds: float, repeats: int, backends, out_path: str | None,
                   contact_slots: int = 0) -> int:
-  """The map rows with and without the lidar's tile index: both compiled,
-  then timed alternately (every box, index, every box, ...) so that the
-  machine's drift falls on both alike; medians of `repeats` each."""
+  """Evaluation rollouts (state_machine, the runner `batchnav eval` runs, a
+  `seconds` time limit) on each map with and without the tile index: both
+  compiled, then run alternately (every box, index, every box, ...) so
+  that the machine's drift falls on both alike; medians of `repeats` runs
+  each, and the episode records of both compared bitwise."""
+  import tempfile
+
   import numpy as np
 
+  import policies
   from eval.output import results
+  from eval.pipeline import rollout
+  from mjx_env.scenarios import occupancy_map as om
   rows = []
-  print(f"device: {jax.devices()[0].device_kind}, {worlds} worlds, control step = 10 physics steps")
-  for be in backends:
-    for scenario, ov in CASES[1:]:
-      got = {}
-      for on in (False, True):
-        env, run, s = _stepper(scenario, ov, be, worlds, steps, contact_slots, lidar_index=on)
-        first, s = _timed(run, s)      # compile + warm-up
-        got[on] = {"env": env, "run": run, "state": s, "first": first, "times": []}
-      for _ in range(repeats):
+  pol = policies.get("state_machine")
+  print(f"device: {jax.devices()[0].device_kind}, {worlds} worlds, state_machine, {seconds:g} s episodes")
+  with tempfile.TemporaryDirectory() as tmp:
+    maps_ = {"turtlebot3_world": "turtlebot3_world", "depot": "depot", "depot 2x2": _tiled_depot(tmp)}
+    for be in backends:
+      cfg = mjx_env.EnvConfig(backend=be, time_limit=seconds, contact_slots=contact_slots if be == "mjx" else 0)
+      for label, m in maps_.items():
+        sc = om.MapConfig(map=m, max_boxes=8192)
+        got = {}
         for on in (False, True):
-          g = got[on]
-          dt, g["state"] = _timed(g["run"], g["state"])
-          g["times"].append(1e3 * dt / steps)
-      ms = {on: statistics.median(got[on]["times"]) for on in got}
-      same = all(np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
-                 for a, b in zip(jax.tree.leaves(got[False]["state"]), jax.tree.leaves(got[True]["state"])))
-      env = got[True]["env"]
-      idx = env.box_index
-      row = {"backend": be, "map": ov["map"], "worlds": worlds, "boxes": env.scenario_config.num_boxes,
-             "rays": env.robot.lidar.num_rays, "contact_slots": contact_slots if be == "mjx" else 0,
-             "index_width": idx.width if idx is not None else None,
-             "ms_per_control_step_every_box": ms[False], "ms_per_control_step_index": ms[True],
-             "speedup": ms[False] / ms[True],
-             "first_call_s_every_box": got[False]["first"], "first_call_s_index": got[True]["first"],
-             "states_bitwise_same": bool(same)}
-      rows.append(row)
-      print(f"{be:7s} map({ov['map']:16s}) boxes {row['boxes']:5d} tile list {row['index_width'] or '-':>5}"
-            f"  every box {ms[False]:8.2f} ms, index {ms[True]:8.2f} ms ({row['speedup']:.2f}x);"
-            f" first call {row['first_call_s_every_box']:.1f} s / {row['first_call_s_index']:.1f} s;"
-            f" same states: {same}", flush=True)
+          env = mjx_env.NavEnv("map", sc, cfg, lidar_index=on)
+          params = pol.default_params(env.robot)
+          eps = np.arange(worlds)
+          keys, ep = rollout.episode_keys(0, eps), jnp.asarray(eps, jnp.int32)
+          w, plans = rollout.make_prelude(env)(keys, ep, sc)
+          args = (params, keys, sc, cfg, w, ep, plans)
+          t0 = time.perf_counter()
+          prog = rollout.make_runner(env, pol).lower(*args).compile()
+          got[on] = {"env": env, "prog": prog, "args": args, "compile": time.perf_counter() - t0, "times": []}
+        for _ in range(repeats):
+          for on in (False, True):
+            g = got[on]
+            t = time.perf_counter()
+            g["rec"] = jax.block_until_ready(g["prog"](*g["args"]))
+            g["times"].append(time.perf_counter() - t)
+        s_ = {on: statistics.median(got[on]["times"]) for on in got}
+        same = all(np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
+                   for a, b in zip(jax.tree.leaves(got[False]["rec"]), jax.tree.leaves(got[True]["rec"])))
+        env = got[True]["env"]
+        idx = env.box_index
+        row = {"backend": be, "map": label, "worlds": worlds, "episode_s": seconds,
+               "boxes": env.scenario_config.num_boxes, "rays": env.robot.lidar.num_rays,
+               "contact_slots": cfg.contact_slots, "index_width": idx.width if idx is not None else None,
+               "rollout_s_every_box": s_[False], "rollout_s_index": s_[True], "speedup": s_[False] / s_[True],
+               "runs_s_every_box": got[False]["times"], "runs_s_index": got[True]["times"],
+               "compile_s_every_box": got[False]["compile"], "compile_s_index": got[True]["compile"],
+               "records_bitwise_same": bool(same)}
+        rows.append(row)
+        print(f"{be:7s} {label:18s} boxes {row['boxes']:5d} tile list {row['index_width'] or '-':>5}"
+              f"  every box {s_[False]:7.2f} s, index {s_[True]:7.2f} s ({row['speedup']:.2f}x);"
+              f" compile {row['compile_s_every_box']:.1f} s / {row['compile_s_index']:.1f} s;"
+              f" same records: {same}", flush=True)
   if out_path:
-    results.write_json(out_path, {"rows": rows, "steps": steps, "repeats": repeats,
-                                  "contact_slots": contact_slots,
+    results.write_json(out_path, {"rows": rows, "repeats": repeats, "policy": "state_machine",
                                   "device": str(jax.devices()[0]), "versions": results.versions()})
-  return 0 if all(r["states_bitwise_same"] for r in rows) else 1
+  return 0 if all(r["records_bitwise_same"] for r in rows) else 1
 
 
 def parts(worlds: int, repeats: int = 10) -> None:
@@ -192,6 +229,7 @@ def parser() -> argparse.ArgumentParser:
   ap.add_argument("--parts", action="store_true", help="time the lidar scan and contact query alone")
   ap.add_argument("--index", action="store_true",
                   help="the map rows with and without the lidar's tile index, back to back")
+  ap.add_argument("--seconds", type=float, default=20.0, help="--index: episode time limit [s]")
   ap.add_argument("--out", default=None, help="JSON file for --index's rows, with versions and device")
   return ap
 
@@ -205,7 +243,7 @@ def main(argv=None) -> int:
     lidar_check(a.poses)
     return 0
   if a.index:
-    return index_compare(a.worlds, a.steps, a.repeats, a.backends.split(","), a.out, a.contact_slots)
+    return index_compare(a.worlds, a.seconds, a.repeats, a.backends.split(","), a.out, a.contact_slots)
   print(f"device: {jax.devices()[0].device_kind}, {a.worlds} worlds, control step = 10 physics steps")
   for be in a.backends.split(","):
     for scenario, ov in CASES:
