@@ -4,6 +4,10 @@ Both sensors are evaluated at the pose they are given (the robot's current
 qpos), never from MuJoCo's xpos, which after mjx.step still holds the previous
 step's kinematics. Rays only meet obstacles, so the robot never sees itself.
 
+On a map, whose box slots are the same in every world, a scan casts only
+against the boxes its tile can reach (`cast_near`, mjx_env/maps/lidar_index.py):
+the same readings, bit for bit.
+
 Shapes: ranges (..., num_rays) float32, +inf where there is no return or the
 reading falls outside [range_min, range_max] (the ROS convention).
 """
@@ -84,6 +88,8 @@ def cast_near(world: World, index, origin: jax.Array, z: float, angles: jax.Arra
   tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius)
   tb = jnp.where(live, tb, jnp.inf)
   tp = jnp.where(world.pillar_valid & (world.pillar_height > z), tp, jnp.inf)
+  # (and the readings apart from their readers: the rollouts of docs/maps.md's
+  # table were timed with both barriers)
   return jax.lax.optimization_barrier(
       jnp.minimum(jnp.min(tb, -1, initial=jnp.inf), jnp.min(tp, -1, initial=jnp.inf)))
 
