@@ -403,11 +403,12 @@ class NavEnv(brax_base.Env):
     return jnp.all(need <= self.box_index.reach)
 
   @contextlib.contextmanager
-  def shared_lidar_gate(self, config_b: EnvConfig):
+  def shared_lidar_gate(self, config_b: EnvConfig | None):
     """While tracing a program that vmaps this env's steps over cells of
     configs (a sweep's grid), every scan uses the gate of all cells at once
     (one unbatched bool, so one branch runs), not each cell's own (batched:
-    both branches would run under a select). The readings are the same."""
+    both branches would run under a select). The readings are the same.
+    None: the env's own config."""
     tok = _LIDAR_GATE.set(self.lidar_gate(config_b))
     try:
       yield

@@ -63,10 +63,17 @@ def cast(world: World, origin: jax.Array, z: float, angles: jax.Array,
   and give the same bits (a minimum over the same values)."""
   if chunk > 0:
     return _cast_scan(world, origin, z, angles, t, chunk)
+  return _cast_dense(world, origin, z, angles, box_pos_at(world, t), world.box_half, world.box_yaw,
+                     world.box_valid & (world.box_height > z))
+
+
+def _cast_dense(world: World, origin, z, angles, pos, half, yaw, live) -> jax.Array:
+  """Every ray against the boxes (pos, half, yaw, live: (K, ...)) and every
+  pillar at once: cast's expression, which cast_near shares for its bits."""
   dirs = jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1)
-  tb = geometry.ray_boxes(origin, dirs, box_pos_at(world, t), world.box_half, world.box_yaw)
+  tb = geometry.ray_boxes(origin, dirs, pos, half, yaw)
   tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius)
-  tb = jnp.where(world.box_valid & (world.box_height > z), tb, jnp.inf)
+  tb = jnp.where(live, tb, jnp.inf)
   tp = jnp.where(world.pillar_valid & (world.pillar_height > z), tp, jnp.inf)
   return jnp.minimum(jnp.min(tb, -1, initial=jnp.inf), jnp.min(tp, -1, initial=jnp.inf))
 
@@ -77,21 +84,15 @@ def cast_near(world: World, index, origin: jax.Array, z: float, angles: jax.Arra
   mjx_env.maps.lidar_index.BoxIndex of the world's box slots) and every
   pillar: each ray's value is cast's, bit for bit, wherever cast's is within
   index.reach, and beyond index.reach wherever cast's is. Shape: (R,)."""
-  dirs = jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1)
   ids, ok = lidar_index.rows(index, origin)
   live = (world.box_valid & (world.box_height > z))[ids] & ok
   # The tile's boxes gathered once, apart (an optimization barrier): fused
   # into the (rays x boxes) test, every pair would gather again.
   pos, half, yaw, live = jax.lax.optimization_barrier(
       (box_pos_at(world, t)[ids], world.box_half[ids], world.box_yaw[ids], live))
-  tb = geometry.ray_boxes(origin, dirs, pos, half, yaw)
-  tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius)
-  tb = jnp.where(live, tb, jnp.inf)
-  tp = jnp.where(world.pillar_valid & (world.pillar_height > z), tp, jnp.inf)
   # (and the readings apart from their readers: the rollouts of docs/maps.md's
   # table were timed with both barriers)
-  return jax.lax.optimization_barrier(
-      jnp.minimum(jnp.min(tb, -1, initial=jnp.inf), jnp.min(tp, -1, initial=jnp.inf)))
+  return jax.lax.optimization_barrier(_cast_dense(world, origin, z, angles, pos, half, yaw, live))
 
 
 # jax.random.normal's float32 draws lie within [-5.42, 5.23] (sqrt(2) erfinv of

@@ -34,9 +34,8 @@ from mjx_env import scenarios
 CASES = (("clutter", {}), ("map", {"map": "turtlebot3_world"}), ("map", {"map": "depot"}))
 
 
-def _stepper(scenario: str, overrides: dict, backend: str, worlds: int, steps: int,
-             contact_slots: int = 0):
-  """(env, run, state): run(state) takes `steps` control steps of the batch."""
+def time_step(scenario: str, overrides: dict, backend: str, worlds: int, steps: int, repeats: int,
+              contact_slots: int = 0):
   cls, _ = scenarios.get(scenario)
   cfg = mjx_env.EnvConfig(backend=backend, contact_slots=contact_slots if backend == "mjx" else 0)
   cfg.check()
@@ -50,23 +49,13 @@ def _stepper(scenario: str, overrides: dict, backend: str, worlds: int, steps: i
     for _ in range(steps):
       s = step(s, act)
     return jax.block_until_ready(s)
-  return env, run, s
 
-
-def _timed(run, s):
-  t = time.perf_counter()
-  s = run(s)
-  return time.perf_counter() - t, s
-
-
-def time_step(scenario: str, overrides: dict, backend: str, worlds: int, steps: int, repeats: int,
-              contact_slots: int = 0):
-  env, run, s = _stepper(scenario, overrides, backend, worlds, steps, contact_slots)
   s = run(s)                      # compile + warm-up
   times = []
   for _ in range(repeats):
-    dt, s = _timed(run, s)
-    times.append(dt / steps)
+    t = time.perf_counter()
+    s = run(s)
+    times.append((time.perf_counter() - t) / steps)
   sc = env.scenario_config
   return sc.num_boxes, sc.num_pillars, env.robot.lidar.num_rays, 1e3 * statistics.median(times)
 
@@ -114,13 +103,14 @@ def index_compare(worlds: int, seconds: float, repeats: int, backends, out_path:
       for label, m in maps_.items():
         sc = om.MapConfig(map=m, max_boxes=8192)
         got = {}
+        eps = np.arange(worlds)
+        keys, ep = rollout.episode_keys(0, eps), jnp.asarray(eps, jnp.int32)
+        w = plans = None   # the worlds do not depend on the index: made once, run by both
         for on in (False, True):
           env = mjx_env.NavEnv("map", sc, cfg, lidar_index=on)
-          params = pol.default_params(env.robot)
-          eps = np.arange(worlds)
-          keys, ep = rollout.episode_keys(0, eps), jnp.asarray(eps, jnp.int32)
-          w, plans = rollout.make_prelude(env)(keys, ep, sc)
-          args = (params, keys, sc, cfg, w, ep, plans)
+          if w is None:
+            w, plans = rollout.make_prelude(env)(keys, ep, sc)
+          args = (pol.default_params(env.robot), keys, sc, cfg, w, ep, plans)
           t0 = time.perf_counter()
           prog = rollout.make_runner(env, pol).lower(*args).compile()
           got[on] = {"env": env, "prog": prog, "args": args, "compile": time.perf_counter() - t0, "times": []}

@@ -165,7 +165,7 @@ def make_grid_runner(env: NavEnv, policy, chunk: int = CHUNK):
   run = jax.vmap(_batched(env, policy, chunk), in_axes=(0, None, 0, 0, None, None, None))
 
   def grid(params_b, keys, scenario_b, config_b, worlds=None, episodes=None, plans=None):
-    with env.shared_lidar_gate(env.config if config_b is None else config_b):
+    with env.shared_lidar_gate(config_b):
       return run(params_b, keys, scenario_b, config_b, worlds, episodes, plans)
 
   return jax.jit(grid)
