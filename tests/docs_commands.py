@@ -10,9 +10,12 @@ runs.
 """
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import os
 import re
 import shlex
+import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CHEAP = ["--set", "env.backend=planar", "--set", "env.time_limit=5"]
@@ -115,3 +118,21 @@ def run_small(argv: list[str], main) -> int:
   if rc == 0:
     _DONE[key] = out
   return rc
+
+
+def python_parser(argv: list[str]):
+  """The argument parser of a `python ...` command and the arguments it gets."""
+  if argv[1] == "-m":
+    module, args = argv[2], argv[3:]
+    if module == "eval.experiments":
+      from eval.experiments.__main__ import parser
+      return parser(), args
+    mod = importlib.import_module(module)
+    return mod.parser(), args
+  path, args = os.path.join(ROOT, argv[1]), argv[2:]
+  name = "doc_script_" + os.path.splitext(os.path.basename(path))[0]
+  spec = importlib.util.spec_from_file_location(name, path)
+  mod = importlib.util.module_from_spec(spec)
+  sys.modules[name] = mod   # dataclasses look their module up there
+  spec.loader.exec_module(mod)
+  return mod.parser(), args

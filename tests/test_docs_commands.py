@@ -13,36 +13,16 @@ showing the same evaluation at 64 and at 1,000 episodes) gets a copy of that
 run's directory (docs_commands.run_small). No page may hide a command outside a ```sh fence.
 """
 import glob
-import importlib.util
 import os
-import sys
 import shutil
 
 import pytest
 
-from docs_commands import ROOT, hidden_commands, page_commands, run_small
+from docs_commands import ROOT, hidden_commands, page_commands, python_parser, run_small
 from eval import cli
 
 PAGES = sorted(os.path.basename(p) for p in glob.glob(os.path.join(ROOT, "docs", "*.md")))
 PARSE_ONLY = ("bench", "train", "leaderboard", "arm", "tune")
-
-
-def _python_parser(argv: list[str]):
-  """The argument parser of a `python ...` command and the arguments it gets."""
-  if argv[1] == "-m":
-    module, args = argv[2], argv[3:]
-    if module == "eval.experiments":
-      from eval.experiments.__main__ import parser
-      return parser(), args
-    mod = importlib.import_module(module)
-    return mod.parser(), args
-  path, args = os.path.join(ROOT, argv[1]), argv[2:]
-  name = "doc_script_" + os.path.splitext(os.path.basename(path))[0]
-  spec = importlib.util.spec_from_file_location(name, path)
-  mod = importlib.util.module_from_spec(spec)
-  sys.modules[name] = mod   # dataclasses look their module up there
-  spec.loader.exec_module(mod)
-  return mod.parser(), args
 
 
 def test_no_page_hides_a_command():
@@ -66,7 +46,7 @@ def test_page_commands_run_as_written(page, tmp_path, monkeypatch, capsys):
   not_run = set()     # --out of the commands only parsed: what reads them is only parsed too
   for argv in cmds:
     if argv[0] == "python":
-      ap, args = _python_parser(argv)
+      ap, args = python_parser(argv)
       ap.parse_args(args)
       continue
     argv = argv[1:]
