@@ -19,6 +19,7 @@ import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CHEAP = ["--set", "env.backend=planar", "--set", "env.time_limit=5"]
+MJX_ONLY = ("env.contact_slots=",)   # refused on the planar backend
 _PREFIXES = ("batchnav ", "$B ", ".venv/bin/batchnav ", "python -m ", "python3 -m ", ".venv/bin/python ")
 _LOOKS_LIKE = re.compile(r"^\s*(\$B |batchnav |\.venv/bin/batchnav |\.venv/bin/python |python3? -m (eval|mjx_env|policies))")
 
@@ -68,8 +69,8 @@ def hidden_commands(path: str) -> list[str]:
 
 def small(argv: list[str]) -> list[str]:
   """A CLI argv (without the leading "batchnav") cut to a test's size:
-  2 episodes, the planar backend with 5 s episodes, sweep axes of 2 values,
-  no plots or progress."""
+  2 episodes, the planar backend with 5 s episodes (without the MJX-only
+  `env.contact_slots`), sweep axes of 2 values, no plots or progress."""
   argv = list(argv)
   if argv[0] in ("eval", "sweep"):
     if "--num-episodes" in argv:
@@ -79,6 +80,10 @@ def small(argv: list[str]) -> list[str]:
     if "--batch-size" in argv:
       i = argv.index("--batch-size")
       del argv[i:i + 2]
+    # MJX-only settings go with the MJX backend the test replaces
+    for i in reversed(range(len(argv) - 1)):
+      if argv[i] == "--set" and argv[i + 1].startswith(MJX_ONLY):
+        del argv[i:i + 2]
     argv += [*CHEAP, "--no-plots", "--quiet"]
   if argv[0] == "sweep":
     for i, a in enumerate(argv):
