@@ -27,6 +27,8 @@ Parts (`--parts list` prints them with their commands):
   mi   the map tile index at 1,024 worlds (docs/maps.md, "The tile index")
   b    BARN's 300 worlds x 100 for vfh, state_machine and potential_field,
        with barn_difficulty (docs/barn.md; dwa's is there already)
+  bk   BARN's 50 test worlds x 20 in MJX, 4 contact slots and every slot
+       (docs/barn.md, "The MJX backend on BARN")
   u    docs/tuning.md's commands ("On one GPU")
   co   compile_overlap on the GPU host (docs/scaling.md, "side by side")
 """
@@ -68,6 +70,10 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
                                  "--repeats", "3", "--backends", "planar,mjx", "--contact-slots", "4",
                                  "--out", o("map_lidar_index_gpu.json")])],
       "b": [],
+      "bk": [(f"barn_mjx_k{k}", 240, BN + [
+          "eval", "--scenario", "barn", "--policy", "dwa", "--set", "env.backend=mjx",
+          "--set", "env.lidar_sigma_abs=0.02", "--set", f"env.contact_slots={k}", "--num-episodes", "1000",
+          "--seed", "0", "--no-plots", "--out", o(f"barn_mjx_k{k}")]) for k in (4, 0)],
       "u": [
           ("tune_clutter", 200, BN + [
               "tune", "--policy", "state_machine", "--scenario", "clutter", "--param", "r_safe=0.2:1.0",
