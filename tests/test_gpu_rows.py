@@ -1,8 +1,13 @@
 """eval.experiments.gpu_rows: every command of every part parses with its
 real argument parser (a renamed flag fails here, not on a leased GPU), bad
 parts and budgets are one line and exit 2, and a budget too short for any
-command skips them all and still writes the manifest with the versions."""
+command skips them all and still writes the manifest with the versions,
+which a child process reads: the driver itself never opens the device
+(JAX would hold most of a GPU's memory from the commands it starts)."""
 import json
+import os
+import subprocess
+import sys
 
 import pytest
 
@@ -42,3 +47,13 @@ def test_short_budget_skips_and_writes_the_manifest(tmp_path):
   assert m["commands"] == []
   assert [s["name"] for s in m["skipped"]] == ["host_policy_only", "host_loop", "map_index"]
   assert m["versions"]["jax"] and m["parts"] == ["h", "mi"]
+
+
+def test_the_driver_never_imports_jax(tmp_path):
+  code = ("import sys; from eval.experiments import gpu_rows; "
+          f"rc = gpu_rows.main(['--parts', 'h', '--budget', '1', '--out', {str(tmp_path)!r}]); "
+          "assert 'jax' not in sys.modules, 'jax imported'; print(rc)")
+  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  r = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=300)
+  assert r.returncode == 0 and r.stdout.split()[-1] == "1", r.stderr[-2000:]
+  assert json.loads((tmp_path / "rows.json").read_text())["versions"]["jax"]

@@ -138,6 +138,18 @@ def _device() -> str | None:
     return None
 
 
+def _versions() -> dict:
+  """results.versions() from a child process, so that the device it names
+  is the one the commands use and this process never opens it: JAX here
+  would hold most of a GPU's memory for the whole run, leaving the
+  commands (which fit their batches to the memory free) the rest."""
+  code = "import json; from eval.output import results; print(json.dumps(results.versions()))"
+  r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+  if r.returncode != 0 or not r.stdout.strip():
+    return {"error": (r.stderr.strip().splitlines() or ["no output"])[-1]}
+  return json.loads(r.stdout.strip().splitlines()[-1])
+
+
 def _run(argv: list[str], log: str, limit: float) -> tuple[int | None, float]:
   """argv in its own process group, output to log; (exit status or None if stopped, wall)."""
   t0 = time.monotonic()
@@ -182,7 +194,7 @@ def main(argv=None) -> int:
     return 0
   from eval.output import results
   os.makedirs(os.path.join(a.out, "logs"), exist_ok=True)
-  manifest = {"budget_s": a.budget, "parts": names, "device": _device(), "versions": results.versions(),
+  manifest = {"budget_s": a.budget, "parts": names, "device": _device(), "versions": _versions(),
               "commands": [], "skipped": []}
   path = os.path.join(a.out, "rows.json")
   end = time.monotonic() + a.budget
