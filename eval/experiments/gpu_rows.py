@@ -51,7 +51,7 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
   """name -> [(command name, its own limit [s], argv after the python executable)]."""
   o = lambda *p: os.path.join(out, *p)   # noqa: E731
   tune = ["--set", "env.backend=planar"]
-  parts = {
+  return {
       "x2s": [("bench_mjx_e2e", 300, BN + [
           "bench", "--backends", "mjx", "--batch-sizes", "4096,32768", "--lidar-batches", "4096",
           "--baseline-episodes", "0", "--e2e-episodes", "10000", "--out", o("bench_mjx_e2e.json")])],
@@ -69,7 +69,13 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
       "mi": [("map_index", 240, ["-m", "eval.experiments.map_cost", "--index", "--worlds", "1024", "--seconds", "20",
                                  "--repeats", "3", "--backends", "planar,mjx", "--contact-slots", "4",
                                  "--out", o("map_lidar_index_gpu.json")])],
-      "b": [],
+      "b": [cmd for c in ("vfh", "state_machine", "potential_field") for cmd in (
+          (f"barn_{c}", 150, BN + [
+              "eval", "--scenario", "barn", "--policy", c, "--set", "env.backend=planar",
+              "--set", "env.lidar_sigma_abs=0.02", "--set", "scenario.worlds=all", "--num-episodes", "30000",
+              "--no-plots", "--out", o(f"barn300x100_{c}")]),
+          (f"barn_difficulty_{c}", 60, ["-m", "eval.experiments.barn_difficulty", o(f"barn300x100_{c}"),
+                                        "--out", o(f"barn_difficulty_{c}_300x100")]))],
       "bk": [(f"barn_mjx_k{k}", 240, BN + [
           "eval", "--scenario", "barn", "--policy", "dwa", "--set", "env.backend=mjx",
           "--set", "env.lidar_sigma_abs=0.02", "--set", f"env.contact_slots={k}", "--num-episodes", "1000",
@@ -105,15 +111,6 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
       "co": [("compile_overlap", 300, ["-m", "eval.experiments.compile_overlap", "--workloads",
                                        "sweep,eval,leaderboard", "--repeats", "2", "--out", out])],
   }
-  for c in ("vfh", "state_machine", "potential_field"):
-    parts["b"] += [
-        (f"barn_{c}", 150, BN + [
-            "eval", "--scenario", "barn", "--policy", c, "--set", "env.backend=planar",
-            "--set", "env.lidar_sigma_abs=0.02", "--set", "scenario.worlds=all", "--num-episodes", "30000",
-            "--no-plots", "--out", o(f"barn300x100_{c}")]),
-        (f"barn_difficulty_{c}", 60, ["-m", "eval.experiments.barn_difficulty", o(f"barn300x100_{c}"),
-                                      "--out", o(f"barn_difficulty_{c}_300x100")])]
-  return parts
 
 
 PART_NAMES = tuple(_parts("OUT"))
