@@ -1,5 +1,7 @@
-"""The `batchnav` command line: eval, sweep, compare, bench, export, plot, keys, train, arm,
-leaderboard, report.
+"""The `batchnav` command line: evaluate, sweep, compare, tune and benchmark navigation controllers.
+
+Subcommands: eval, sweep, bench, compare, export, keys, plot, train, arm,
+leaderboard, report, tune.
 
 Bad input (unknown names or keys, values out of range, unusable paths) is
 reported as one line naming the field, with exit status 2, before anything

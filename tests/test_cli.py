@@ -171,3 +171,28 @@ def test_malformed_mjcf_asset(tmp_path, capsys):
   rc = cli.main(["eval", "--set", f"env.robot_asset={bad}", "--out", str(tmp_path / "o"), "--quiet"])
   err = capsys.readouterr().err.strip()
   assert rc == 2 and "footprint" in err, err
+
+
+EXPERIMENTS = ("__main__", "barn_difficulty", "compile_overlap", "cpu_threefry", "gpu_rows", "map_cost",
+               "planning_cost", "reset_forward")
+
+
+@pytest.mark.parametrize("module", EXPERIMENTS)
+def test_experiment_help_says_what_it_measures(module):
+  """`python -m eval.experiments.X --help` opens with the module's docstring
+  as written, its command lines and lists unwrapped."""
+  import importlib
+  mod = importlib.import_module(f"eval.experiments.{module}")
+  text = mod.parser().format_help()
+  first = mod.__doc__.strip().splitlines()
+  assert "\n".join(first[:2]) in text, text[:300]
+
+
+def test_batchnav_help_is_a_sentence_naming_every_subcommand():
+  import argparse
+  ap = cli._parser()
+  description = ap.format_help().split("\n\n")[1]
+  assert description.rstrip().endswith("."), description
+  sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
+  listed = cli.__doc__.split("\n\n")[1].split(":", 1)[1].replace("\n", " ").strip(" .").split(", ")
+  assert sorted(listed) == sorted(sub.choices), listed

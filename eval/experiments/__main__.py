@@ -14,6 +14,7 @@ import sys
 
 import jax
 
+from eval import experiments
 from eval.experiments import backend_agreement, contacts, drives, outcome_tables, physics_settings
 
 RUNNERS = {"backend_agreement": backend_agreement.backend_agreement, "contacts": contacts.contacts,
@@ -21,7 +22,7 @@ RUNNERS = {"backend_agreement": backend_agreement.backend_agreement, "contacts":
 
 
 def parser() -> argparse.ArgumentParser:
-  ap = argparse.ArgumentParser(prog="python -m eval.experiments")
+  ap = experiments.argument_parser("python -m eval.experiments", __doc__)
   ap.add_argument("name", choices=sorted(outcome_tables.TABLES) + sorted(RUNNERS))
   ap.add_argument("--num-episodes", type=int, default=1000)
   ap.add_argument("--seed", type=int, default=0)

@@ -36,6 +36,7 @@ import numpy as np
 from eval.output import results
 from eval.stats.statistics import wilson_interval
 from mjx_env.struct import ConfigError
+from eval import experiments
 
 MEASURES = ("closest_obstacle_m", "mean_clearance_m", "path_length_m", "obstacles")
 PLOTTED = ("closest_obstacle_m", "path_length_m")
@@ -169,8 +170,7 @@ def plot(a: dict, path: str) -> str:
 
 
 def parser() -> argparse.ArgumentParser:
-  ap = argparse.ArgumentParser(prog="python -m eval.experiments.barn_difficulty",
-                               description=__doc__.splitlines()[0])
+  ap = experiments.argument_parser("python -m eval.experiments.barn_difficulty", __doc__)
   ap.add_argument("runs", nargs="+", help="barn results directories (batchnav eval --scenario barn)")
   ap.add_argument("--out", default="results/barn_difficulty",
                   help="output path without extension: OUT.json and OUT.png")

@@ -33,6 +33,7 @@ import time
 
 from eval.experiments import table_writer
 from eval.output import results
+from eval import experiments
 
 WORKLOADS = {
     "eval": ["eval", "--scenario", "clutter", "--policy", "state_machine", "--num-episodes", "64"],
@@ -89,7 +90,7 @@ def measure(name: str, repeats: int) -> dict:
 
 
 def parser() -> argparse.ArgumentParser:
-  ap = argparse.ArgumentParser(prog="python -m eval.experiments.compile_overlap")
+  ap = experiments.argument_parser("python -m eval.experiments.compile_overlap", __doc__)
   ap.add_argument("--workloads", default="eval,leaderboard,sweep")
   ap.add_argument("--repeats", type=int, default=2)
   ap.add_argument("--out", default="docs/results")

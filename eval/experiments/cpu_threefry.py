@@ -33,6 +33,7 @@ import tempfile
 import time
 
 import numpy as np
+from eval import experiments
 
 PROGRAMS = {
     "clutter_planar": dict(scenario="clutter", policy="state_machine", sets=["env.backend=planar"]),
@@ -107,7 +108,7 @@ def measure(program: str, episodes: int, repeats: int, tmp: str) -> dict:
 
 
 def parser() -> argparse.ArgumentParser:
-  ap = argparse.ArgumentParser(prog="python -m eval.experiments.cpu_threefry")
+  ap = experiments.argument_parser("python -m eval.experiments.cpu_threefry", __doc__)
   ap.add_argument("--programs", default=",".join(PROGRAMS))
   ap.add_argument("--episodes", type=int, default=8)
   ap.add_argument("--repeats", type=int, default=2)

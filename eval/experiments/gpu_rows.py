@@ -42,6 +42,7 @@ import signal
 import subprocess
 import sys
 import time
+from eval import experiments
 
 MIN_START = 20          # [s] of budget a command needs left to start
 BN = ["-m", "eval.cli"]   # `batchnav`, without the console script (a checkout on PYTHONPATH does)
@@ -117,7 +118,7 @@ PART_NAMES = tuple(_parts("OUT"))
 
 
 def parser() -> argparse.ArgumentParser:
-  ap = argparse.ArgumentParser(prog="python -m eval.experiments.gpu_rows")
+  ap = experiments.argument_parser("python -m eval.experiments.gpu_rows", __doc__)
   ap.add_argument("--parts", default=",".join(PART_NAMES),
                   help=f"comma list of {', '.join(PART_NAMES)}, run in that order; `list` prints them")
   ap.add_argument("--budget", type=float, default=3600.0, help="wall seconds for the whole run")

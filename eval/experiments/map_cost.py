@@ -30,6 +30,7 @@ import jax.numpy as jnp
 
 import mjx_env
 from mjx_env import scenarios
+from eval import experiments
 
 CASES = (("clutter", {}), ("map", {"map": "turtlebot3_world"}), ("map", {"map": "depot"}))
 
@@ -207,7 +208,7 @@ def lidar_check(poses: int) -> None:
 
 
 def parser() -> argparse.ArgumentParser:
-  ap = argparse.ArgumentParser(prog="python -m eval.experiments.map_cost", description=__doc__.splitlines()[0])
+  ap = experiments.argument_parser("python -m eval.experiments.map_cost", __doc__)
   ap.add_argument("--worlds", type=int, default=64)
   ap.add_argument("--steps", type=int, default=20)
   ap.add_argument("--repeats", type=int, default=3)

@@ -28,6 +28,7 @@ from eval.output import results
 from eval.pipeline import envs, rollout
 from eval.pipeline import spec as config_lib
 from mjx_env import planning
+from eval import experiments
 
 # (label, scenario, controller, --set overrides, programs); dwa follows a
 # grid plan on clutter and corner (BARN's plan is its reference path, a
@@ -93,7 +94,7 @@ def run(worlds: int, repeats: int) -> list[dict]:
 
 
 def parser() -> argparse.ArgumentParser:
-  ap = argparse.ArgumentParser(prog="python -m eval.experiments.planning_cost")
+  ap = experiments.argument_parser("python -m eval.experiments.planning_cost", __doc__)
   ap.add_argument("--worlds", type=int, default=16)
   ap.add_argument("--repeats", type=int, default=3)
   ap.add_argument("--out", default=None, help="JSON file for the rows, with versions and device")

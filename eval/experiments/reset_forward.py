@@ -31,6 +31,7 @@ import policies
 from eval.experiments import table_writer
 from eval.output import results
 from eval.pipeline import rollout
+from eval import experiments
 
 
 def _compile(run, args):
@@ -72,7 +73,7 @@ def measure(drive: str, episodes: int, repeats: int) -> dict:
 
 
 def parser() -> argparse.ArgumentParser:
-  ap = argparse.ArgumentParser(prog="python -m eval.experiments.reset_forward")
+  ap = experiments.argument_parser("python -m eval.experiments.reset_forward", __doc__)
   ap.add_argument("--drives", default="kinematic,wheeled")
   ap.add_argument("--episodes", type=int, default=8)
   ap.add_argument("--repeats", type=int, default=2)
