@@ -67,8 +67,10 @@ def _parser() -> argparse.ArgumentParser:
 
   p = sub.add_parser("eval", help="evaluate one controller on one scenario")
   _common(p)
-  p.add_argument("--num-episodes", type=int, default=200)
-  p.add_argument("--batch-size", type=int, default=None, help="worlds per compiled batch (default: all, up to 4096)")
+  p.add_argument("--num-episodes", type=int, default=200, help="episodes to run (default 200)")
+  p.add_argument("--batch-size", type=int, default=None,
+                 help="worlds per compiled batch (default: all episodes, up to 4096 on CPU; on a GPU as "
+                      "many as half its memory holds, measured on the compiled program)")
   p.add_argument("--out", default="results/eval", help="results directory")
   p.add_argument("--no-plots", action="store_true", help="skip trajectory plots and the GIF")
   p.add_argument("--save-trajectories", action="store_true",
@@ -80,16 +82,19 @@ def _parser() -> argparse.ArgumentParser:
   _common(p)
   p.add_argument("--grid", action="append", default=[], metavar="KEY=LO:HI:N|KEY=V1,V2",
                  help="a grid axis (repeatable)")
-  p.add_argument("--num-episodes", type=int, default=100)
-  p.add_argument("--out", default="results/sweep")
+  p.add_argument("--num-episodes", type=int, default=100,
+                 help="episodes per grid cell, the same worlds in every cell (default 100)")
+  p.add_argument("--out", default="results/sweep",
+                 help="results directory; the same command run again resumes a stopped sweep from the cells it wrote")
   p.add_argument("--max-worlds", type=int, default=None,
                  help="worlds per compiled call (default 4096 on CPU, 131072 on GPU)")
-  p.add_argument("--no-plots", action="store_true")
+  p.add_argument("--no-plots", action="store_true", help="skip the sweep's plots")
   _distributed(p)
 
   p = sub.add_parser("bench", help="throughput by batch size and backend, with a C MuJoCo baseline")
-  p.add_argument("--workload", default="clutter-24", choices=("clutter-24",))
-  p.add_argument("--backends", default="mjx,planar")
+  p.add_argument("--workload", default="clutter-24", choices=("clutter-24",),
+                 help="the timed worlds: clutter with 24 obstacle slots (default)")
+  p.add_argument("--backends", default="mjx,planar", help="comma list of backends to time (default mjx,planar)")
   p.add_argument("--batch-sizes", default=None, help="comma list (default: 64,256 on CPU; 1024..131072 on GPU)")
   p.add_argument("--lidar-batches", default=None, help="comma list of lidar-only batch sizes")
   p.add_argument("--baseline-episodes", type=int, default=None, help="C MuJoCo episodes (0: skip)")
@@ -111,29 +116,29 @@ def _parser() -> argparse.ArgumentParser:
                  help="override a field of the workload's rollout and end-to-end rows (repeatable), "
                       "e.g. env.physics_dt=0.05")
   p.add_argument("--out", default="results/bench/bench.json", help="the JSON file to write (a file, not a directory)")
-  p.add_argument("--quiet", action="store_true")
+  p.add_argument("--quiet", action="store_true", help="no progress output")
 
   p = sub.add_parser("compare", help="paired comparison of two results directories (same worlds)")
-  p.add_argument("dir_a")
-  p.add_argument("dir_b")
+  p.add_argument("dir_a", help="a results directory (batchnav eval --out): the first of the pair")
+  p.add_argument("dir_b", help="a results directory of the same worlds: the second of the pair")
   p.add_argument("--out", default=None, help="also write the comparison as JSON here")
   p.add_argument("--allow-different", action="store_true",
                  help="compare runs whose outcome-changing settings differ (they are listed)")
-  p.add_argument("--quiet", action="store_true")
+  p.add_argument("--quiet", action="store_true", help="no table on the terminal")
 
   p = sub.add_parser("export", help="write one episode's world as MJCF, with its initial scan")
   _common(p, policy=False)
   p.add_argument("--episode", type=int, default=0, help="the episode index whose world to write, "
                                                         "0 .. 2**32-1 (default 0)")
-  p.add_argument("--out", default="results/export")
+  p.add_argument("--out", default="results/export", help="directory for world.xml and scan.json")
 
   p = sub.add_parser("keys", help="list the --set keys of a scenario, the environment and a controller")
   _common(p, overwrite=False)
 
   p = sub.add_parser("plot", help="(re)draw the plots of a results or sweep directory")
-  p.add_argument("dir")
+  p.add_argument("dir", help="a results or sweep directory")
   p.add_argument("--episodes", type=int, default=12, help="trajectories to draw")
-  p.add_argument("--quiet", action="store_true")
+  p.add_argument("--quiet", action="store_true", help="no list of the files written")
   from eval.train import ppo as train_ppo
   train_ppo.add_train_parser(sub)
   from eval.arm import evaluation as arm_evaluation

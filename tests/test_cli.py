@@ -196,3 +196,11 @@ def test_batchnav_help_is_a_sentence_naming_every_subcommand():
   sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
   listed = cli.__doc__.split("\n\n")[1].split(":", 1)[1].replace("\n", " ").strip(" .").split(", ")
   assert sorted(listed) == sorted(sub.choices), listed
+
+
+def test_every_option_of_every_subcommand_has_help():
+  import argparse
+  sub = next(a for a in cli._parser()._actions if isinstance(a, argparse._SubParsersAction))
+  bare = {name: [a.option_strings[0] if a.option_strings else a.dest for a in p._actions if not a.help]
+          for name, p in sub.choices.items()}
+  assert not any(bare.values()), {k: v for k, v in bare.items() if v}

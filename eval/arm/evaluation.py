@@ -370,7 +370,7 @@ def _floats(text, name):
 
 def _add_arguments(p):
   p.add_argument("--num-targets", type=int, default=10000, help="random reachable targets (default 10000)")
-  p.add_argument("--seed", type=int, default=0)
+  p.add_argument("--seed", type=int, default=0, help="random seed of the targets (default 0)")
   p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                  help="IK parameter (damping, restarts, max_iters, tol_position, ...), eval setting "
                       "(branch_threshold, num_motions, motion_range, settle, batch_size) or init.<joint> (repeatable)")

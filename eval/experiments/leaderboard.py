@@ -412,9 +412,10 @@ def add_leaderboard_parser(sub) -> None:
                  help="comma list (default: every registered controller that passes its checks)")
   p.add_argument("--scenarios", default=None, help="comma list (default: every registered scenario)")
   p.add_argument("--robot", default=None, help="robot preset (default: each scenario's own)")
-  p.add_argument("--num-episodes", type=int, default=50)
+  p.add_argument("--num-episodes", type=int, default=50,
+                 help="episodes per cell, the same worlds for every controller of a scenario (default 50)")
   p.add_argument("--batch-size", type=int, default=None, help="worlds per compiled batch")
-  p.add_argument("--seed", type=int, default=0)
+  p.add_argument("--seed", type=int, default=0, help="the run's random seed, 0 .. 2**32-1 (default 0)")
   p.add_argument("--set", dest="sets", action="append", default=[], metavar="[SCENARIO:]KEY=VALUE",
                  help="override a field for every entry, or for one scenario (repeatable)")
   p.add_argument("--skip-incompatible", action="store_true",
@@ -423,8 +424,9 @@ def add_leaderboard_parser(sub) -> None:
   p.add_argument("--rerun", default=None, metavar="P,Q",
                  help="comma list of --policies whose entries in --out are replaced (a retrained "
                       "policy, changed parameters) instead of refused as changed")
-  p.add_argument("--out", default="results/leaderboard")
-  p.add_argument("--quiet", action="store_true")
+  p.add_argument("--out", default="results/leaderboard",
+                 help="results directory; the same command run again resumes a stopped leaderboard")
+  p.add_argument("--quiet", action="store_true", help="no progress output")
   from eval.pipeline import distributed
   distributed.add_arguments(p)
 

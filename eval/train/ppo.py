@@ -499,22 +499,18 @@ def add_train_parser(subparsers) -> Any:
   p.add_argument("--out", default="results/train/ppo", help="output directory = the saved policy")
   p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                  help="override a scenario./env. field (repeatable)")
-  p.add_argument("--seed", type=int, default=0)
+  p.add_argument("--seed", type=int, default=0, help="the training run's random seed (default 0)")
   p.add_argument("--backend", default="planar", help="planar (plain JAX, default) or mjx")
   p.add_argument("--num-envs", type=int, default=None, help="parallel environments (default 256)")
   p.add_argument("--hidden", default=None, help="policy hidden sizes, e.g. 64,64 (default 64,64)")
   p.add_argument("--value-hidden", default=None, help="value hidden sizes (default: as --hidden)")
   p.add_argument("--episode-length", type=int, default=None, help="control steps (default: the time limit)")
-  p.add_argument("--learning-rate", type=float, default=None)
-  p.add_argument("--batch-size", type=int, default=None)
-  p.add_argument("--num-minibatches", type=int, default=None)
-  p.add_argument("--unroll-length", type=int, default=None)
-  p.add_argument("--num-evals", type=int, default=None)
-  p.add_argument("--num-eval-envs", type=int, default=None)
-  p.add_argument("--num-resets-per-eval", type=int, default=None)
-  p.add_argument("--entropy-cost", type=float, default=None)
-  p.add_argument("--discounting", type=float, default=None)
-  p.add_argument("--obs-bins", type=int, default=None)
+  fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+  for name in ("learning_rate", "batch_size", "num_minibatches", "unroll_length", "num_evals",
+               "num_eval_envs", "num_resets_per_eval", "entropy_cost", "discounting", "obs_bins"):
+    f = fields[name]
+    p.add_argument("--" + name.replace("_", "-"), type=type(f.default), default=None,
+                   help=f"{f.metadata['doc']} (default {f.default:g})")
   p.add_argument("--obs-lidar-max", type=float, default=None,
                  help="range [m] the observation's lidar is clipped to and divided by (default: range_max)")
   p.add_argument("--obs-lidar-scale", default=None, help="the observation's lidar scale: linear (default) or log")
