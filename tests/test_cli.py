@@ -186,6 +186,8 @@ def test_experiment_help_says_what_it_measures(module):
   text = mod.parser().format_help()
   first = mod.__doc__.strip().splitlines()
   assert "\n".join(first[:2]) in text, text[:300]
+  bare = [a.dest for a in mod.parser()._actions if not a.help]
+  assert not bare, bare
 
 
 def test_batchnav_help_is_a_sentence_naming_every_subcommand():

@@ -23,11 +23,11 @@ RUNNERS = {"backend_agreement": backend_agreement.backend_agreement, "contacts":
 
 def parser() -> argparse.ArgumentParser:
   ap = experiments.argument_parser("python -m eval.experiments", __doc__)
-  ap.add_argument("name", choices=sorted(outcome_tables.TABLES) + sorted(RUNNERS))
-  ap.add_argument("--num-episodes", type=int, default=1000)
-  ap.add_argument("--seed", type=int, default=0)
-  ap.add_argument("--batch-size", type=int, default=None)
-  ap.add_argument("--out", default="docs/results")
+  ap.add_argument("name", choices=sorted(outcome_tables.TABLES) + sorted(RUNNERS), help="the table to reproduce")
+  ap.add_argument("--num-episodes", type=int, default=1000, help="episodes per row (default 1000)")
+  ap.add_argument("--seed", type=int, default=0, help="random seed of the worlds (default 0)")
+  ap.add_argument("--batch-size", type=int, default=None, help="worlds per compiled batch (default: as batchnav eval)")
+  ap.add_argument("--out", default="docs/results", help="directory for NAME.json and NAME.md (default docs/results)")
   ap.add_argument("--only", action="append", default=[], help="only rows of this scenario (repeatable)")
   return ap
 

@@ -91,9 +91,9 @@ def measure(name: str, repeats: int) -> dict:
 
 def parser() -> argparse.ArgumentParser:
   ap = experiments.argument_parser("python -m eval.experiments.compile_overlap", __doc__)
-  ap.add_argument("--workloads", default="eval,leaderboard,sweep")
-  ap.add_argument("--repeats", type=int, default=2)
-  ap.add_argument("--out", default="docs/results")
+  ap.add_argument("--workloads", default="eval,leaderboard,sweep", help="comma list of the commands timed: " + ", ".join(WORKLOADS))
+  ap.add_argument("--repeats", type=int, default=2, help="timings of each setting, alternating (default 2)")
+  ap.add_argument("--out", default="docs/results", help="directory for compile_overlap.json and .md")
   return ap
 
 

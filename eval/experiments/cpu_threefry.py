@@ -109,10 +109,10 @@ def measure(program: str, episodes: int, repeats: int, tmp: str) -> dict:
 
 def parser() -> argparse.ArgumentParser:
   ap = experiments.argument_parser("python -m eval.experiments.cpu_threefry", __doc__)
-  ap.add_argument("--programs", default=",".join(PROGRAMS))
-  ap.add_argument("--episodes", type=int, default=8)
-  ap.add_argument("--repeats", type=int, default=2)
-  ap.add_argument("--out", default="docs/results")
+  ap.add_argument("--programs", default=",".join(PROGRAMS), help="comma list of the evaluations compiled: " + ", ".join(PROGRAMS))
+  ap.add_argument("--episodes", type=int, default=8, help="episodes per evaluation (default 8)")
+  ap.add_argument("--repeats", type=int, default=2, help="pairs of processes per program, orders alternating (default 2)")
+  ap.add_argument("--out", default="docs/results", help="directory for cpu_threefry.json and .md")
   ap.add_argument("--child", choices=sorted(PROGRAMS), help=argparse.SUPPRESS)
   ap.add_argument("--records", help=argparse.SUPPRESS)
   return ap

@@ -122,7 +122,7 @@ def parser() -> argparse.ArgumentParser:
   ap.add_argument("--parts", default=",".join(PART_NAMES),
                   help=f"comma list of {', '.join(PART_NAMES)}, run in that order; `list` prints them")
   ap.add_argument("--budget", type=float, default=3600.0, help="wall seconds for the whole run")
-  ap.add_argument("--out", default="results/gpu_rows")
+  ap.add_argument("--out", default="results/gpu_rows", help="directory for rows.json, the logs and every part's files")
   ap.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
   return ap
 

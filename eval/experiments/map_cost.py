@@ -209,14 +209,14 @@ def lidar_check(poses: int) -> None:
 
 def parser() -> argparse.ArgumentParser:
   ap = experiments.argument_parser("python -m eval.experiments.map_cost", __doc__)
-  ap.add_argument("--worlds", type=int, default=64)
-  ap.add_argument("--steps", type=int, default=20)
-  ap.add_argument("--repeats", type=int, default=3)
-  ap.add_argument("--backends", default="planar,mjx")
+  ap.add_argument("--worlds", type=int, default=64, help="worlds per vmapped step (default 64)")
+  ap.add_argument("--steps", type=int, default=20, help="control steps per timing (default 20)")
+  ap.add_argument("--repeats", type=int, default=3, help="timed runs after a warm-up; the median is reported (default 3)")
+  ap.add_argument("--backends", default="planar,mjx", help="comma list of backends (default planar,mjx)")
   ap.add_argument("--contact-slots", type=int, default=0,
                   help="env.contact_slots of the mjx rows (0: every slot)")
-  ap.add_argument("--lidar-check", action="store_true")
-  ap.add_argument("--poses", type=int, default=50)
+  ap.add_argument("--lidar-check", action="store_true", help="also check the lidar against mj_multiRay on both shipped maps")
+  ap.add_argument("--poses", type=int, default=50, help="--lidar-check: sampled poses per map (default 50)")
   ap.add_argument("--parts", action="store_true", help="time the lidar scan and contact query alone")
   ap.add_argument("--index", action="store_true",
                   help="the map rows with and without the lidar's tile index, back to back")

@@ -95,8 +95,8 @@ def run(worlds: int, repeats: int) -> list[dict]:
 
 def parser() -> argparse.ArgumentParser:
   ap = experiments.argument_parser("python -m eval.experiments.planning_cost", __doc__)
-  ap.add_argument("--worlds", type=int, default=16)
-  ap.add_argument("--repeats", type=int, default=3)
+  ap.add_argument("--worlds", type=int, default=16, help="worlds per program (default 16)")
+  ap.add_argument("--repeats", type=int, default=3, help="timed calls after a warm-up; the median is reported (default 3)")
   ap.add_argument("--out", default=None, help="JSON file for the rows, with versions and device")
   return ap
 

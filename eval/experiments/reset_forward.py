@@ -74,10 +74,10 @@ def measure(drive: str, episodes: int, repeats: int) -> dict:
 
 def parser() -> argparse.ArgumentParser:
   ap = experiments.argument_parser("python -m eval.experiments.reset_forward", __doc__)
-  ap.add_argument("--drives", default="kinematic,wheeled")
-  ap.add_argument("--episodes", type=int, default=8)
-  ap.add_argument("--repeats", type=int, default=2)
-  ap.add_argument("--out", default="docs/results")
+  ap.add_argument("--drives", default="kinematic,wheeled", help="comma list of drives whose rollout is compiled (default kinematic,wheeled)")
+  ap.add_argument("--episodes", type=int, default=8, help="episodes per rollout (default 8)")
+  ap.add_argument("--repeats", type=int, default=2, help="compiles of each program; the median is reported (default 2)")
+  ap.add_argument("--out", default="docs/results", help="directory for reset_forward.json and .md")
   return ap
 
 
