@@ -155,9 +155,9 @@ def bench(worlds: int, steps: int, backend: str = "planar", policy_only: bool = 
 
 def parser() -> argparse.ArgumentParser:
   ap = argparse.ArgumentParser(description="host controller vs its JAX twin: control steps/s")
-  ap.add_argument("--worlds", type=int, default=64)
-  ap.add_argument("--steps", type=int, default=200)
-  ap.add_argument("--backend", default="planar", choices=("planar", "mjx"))
+  ap.add_argument("--worlds", type=int, default=64, help="worlds stepped together (default 64)")
+  ap.add_argument("--steps", type=int, default=200, help="control steps per world, timed after a first compiled run (default 200)")
+  ap.add_argument("--backend", default="planar", choices=("planar", "mjx"), help="physics backend (default planar)")
   ap.add_argument("--policy-only", action="store_true", help="time the controllers alone (no physics)")
   return ap
 
