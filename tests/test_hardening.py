@@ -3,6 +3,7 @@ directory, wrap a seed onto another, compare unlike runs as if alike, or end
 in a traceback. None of these compiles anything."""
 import json
 import os
+import re
 
 import jax
 import numpy as np
@@ -121,6 +122,29 @@ def test_keys_lists_every_settable_field(capsys):
             "env.path_points"):
     assert k in out
   assert "sweepable" in out and "static" in out
+
+
+KEY_ROW = re.compile(r"^  (\S+) = .*  \[(?:static|sweepable|param|array \([\d, ]+\) \w+)"
+                     r"(?: in \[[^\]]*\]| one of [^\]]*)?\]  (.*)$")
+
+
+def test_every_key_of_every_scenario_and_controller_is_described():
+  """`batchnav keys` gives each key one line and a description (a range's
+  upper field shares its lower field's; an array shows its shape), for every
+  scenario, robot and shipped controller."""
+  import policies
+  from eval.pipeline import spec as config_lib
+  from mjx_env import scenarios
+  runs = [(sc, "state_machine", None) for sc in scenarios.SCENARIOS]
+  runs += [("clutter", p, "rosbot2" if p in ("rosbot_ranges", "lidar_regions") else None)
+           for p in policies.names()]
+  runs += [("clutter", "state_machine", r) for r in ("rosbot2", "jackal")]
+  for sc, pol, robot in runs:
+    text = config_lib.describe_keys(config_lib.resolve(sc, pol, robot))
+    rows = [KEY_ROW.match(line) for line in text.splitlines() if line.startswith("  ")]
+    assert all(rows), text
+    bare = [m.group(1) for m in rows if not m.group(2).strip()]
+    assert not bare, (sc, pol, robot, bare)
 
 
 def test_help_lists_names(capsys):

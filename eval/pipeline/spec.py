@@ -12,6 +12,7 @@ import dataclasses
 from typing import Any, Iterable
 
 import jax
+import numpy as np
 
 import policies
 from mjx_env import robots, scenarios, struct
@@ -216,6 +217,26 @@ def check_episodes(first: int, count: int, flag: str = "--num-episodes") -> None
     raise ConfigError(f"{flag}={value}: episode indices must be in 0 .. {MAX_EPISODE}")
 
 
+def _range_end_doc(owner, name: str) -> str:
+  """The description of a range's upper field (X_max) that has none of its
+  own: its lower field's (X_min), whose text names both ends."""
+  if name.endswith("_max"):
+    low = name[:-4] + "_min"
+    docs = {f.name: f.metadata.get("doc", "") for f in dataclasses.fields(owner)}
+    if docs.get(low):
+      return f"upper end of the {low} .. {name} range: {docs[low]}"
+  return ""
+
+
+def _array_text(a: np.ndarray, most: int = 24) -> str:
+  """An array on one line, 4 significant digits; past `most` values, its first 6."""
+  if a.size > most:
+    return "[" + ", ".join(f"{x:.4g}" for x in a.ravel()[:6]) + ", ...]"
+  if a.ndim == 0:
+    return f"{a.item():.4g}"
+  return "[" + ", ".join(_array_text(x, most) for x in a) + "]"
+
+
 def describe_keys(spec: RunSpec) -> str:
   """Every --set key of a run with its current value, type, range and doc."""
   lines = []
@@ -224,12 +245,18 @@ def describe_keys(spec: RunSpec) -> str:
     for path in leaf_paths(obj):
       owner, f = field_of(obj, path)
       meta = f.metadata
-      kind = "static" if meta.get("static") else "sweepable" if isinstance(get_path(obj, path), float) else "param"
+      value = get_path(obj, path)
+      kind = "static" if meta.get("static") else "sweepable" if isinstance(value, float) else "param"
+      shown = repr(value)
+      if getattr(value, "ndim", 0) >= 1:   # an array on one line: its shape, dtype and (first) values
+        a = np.asarray(value)
+        kind = f"array {a.shape} {a.dtype}"
+        shown = _array_text(a)
       rng = ""
       if meta.get("choices"):
         rng = " one of " + ", ".join(map(str, meta["choices"]))
       elif meta.get("lo") is not None or meta.get("hi") is not None:
         rng = f" in [{meta.get('lo')}, {meta.get('hi')}]"
-      doc = meta.get("doc", "")
-      lines.append(f"  {ns}.{path} = {get_path(obj, path)!r}  [{kind}{rng}]  {doc}")
+      doc = meta.get("doc", "") or _range_end_doc(owner, f.name)
+      lines.append(f"  {ns}.{path} = {shown}  [{kind}{rng}]  {doc}")
   return "\n".join(lines)
