@@ -18,7 +18,7 @@ import re
 from mjx_env.struct import ConfigError
 from policies import lidar_regions, primitives, reactive, rosbot_ranges, state_machine, subsumption
 from policies import bug2, dwa, potential_field, vfh
-from policies import loading
+from policies import checks, loading
 from policies.base import Policy, fixed_sum
 
 _REGISTRY: dict[str, Policy] = {

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 
 from mjx_env import struct
 from mjx_env.robots import RobotSpec
+from policies import checks
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,11 +34,11 @@ class Policy:
   needs_path: bool = False                      # follows obs.path (the run gets env.path_points)
   needs_full_scan: bool = False                 # reads the scan by ray index over a full circle
   trace_check: bool = False                     # loaded from a user's file/module: check by abstract trace
+  source: str | None = None                     # a loaded controller's source file, named in its trace errors
 
   def check(self, params, robot: RobotSpec | None = None, prefix="policy.") -> None:
-    if self.trace_check:   # policies/loading.py: params pytree of numbers, before validate
-      from policies import loading
-      loading.check_params(params, self.name, prefix)
+    if self.trace_check:   # a loaded controller (policies/loading.py): a pytree of numbers, before validate
+      checks.check_params(params, self.name, prefix)
     struct.validate(params, prefix)
     chk = getattr(params, "check", None)
     if chk is not None:
@@ -50,7 +51,7 @@ class Policy:
       raise struct.ConfigError(
           f"policy={self.name!r} needs range sensors, which robot={robot.name!r} does not have")
     if self.trace_check and robot is not None:
-      loading.check_traceable(self, params, robot)   # init/act shapes by jax.eval_shape
+      checks.check_traceable(self, params, robot)   # init/act shapes by jax.eval_shape
 
 
 def fixed_sum(x: jax.Array, axis: int = -1) -> jax.Array:

@@ -24,7 +24,7 @@ from mjx_env import robots
 from mjx_env.env import NUMERICAL_FAILURE, EnvConfig, NavEnv, Observation
 from mjx_env.sensors import LaserScan
 from mjx_env.struct import ConfigError
-from policies import host, loading
+from policies import checks, host, loading
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CHEAP = ["--set", "env.backend=planar", "--set", "env.time_limit=5"]
@@ -106,7 +106,7 @@ def test_a_float_sum_in_an_order_xla_picks_is_a_warning(tmp_path, mode, flagged)
   from eval.pipeline import evaluation
   name = _write(tmp_path, f"sums_{mode}.py", SUMS.replace("MODE_HERE", mode)) + ":POLICY"
   spec = spec_lib.resolve("clutter", name, sets=["env.backend=planar"])
-  line = loading.order_dependent_sums(policies.get(name), spec.params, robots.get(spec.robot))
+  line = checks.order_dependent_sums(policies.get(name), spec.params, robots.get(spec.robot))
   if flagged is None:
     assert line is None
   else:
@@ -174,14 +174,14 @@ def test_bad_controller_cli_exit_2(tmp_path, capsys):
 def test_builtins_skip_the_trace(monkeypatch):
   def boom(*a, **k):
     raise AssertionError("built-in policies must not be traced at resolution")
-  monkeypatch.setattr(loading, "check_traceable", boom)
+  monkeypatch.setattr(checks, "check_traceable", boom)
   spec_lib.resolve("clutter", "state_machine", sets=["env.backend=planar"])
 
 
 def test_abstract_observation_matches_env():
   env = NavEnv("clutter", None, EnvConfig(backend="planar"))
   obs = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).pipeline_state.observation
-  ab = loading.abstract_observation(env.robot)
+  ab = checks.abstract_observation(env.robot)
   sd = lambda t: jax.tree.map(lambda x: (x.shape, jnp.dtype(x.dtype)), t)
   assert jax.tree.structure(obs) == jax.tree.structure(ab)   # same static scan layout too
   assert sd(obs) == sd(ab)

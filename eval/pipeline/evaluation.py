@@ -435,7 +435,7 @@ def warnings(spec: config_lib.RunSpec, rec: dict) -> list[str]:
                "(check scenario.keep_clear and the obstacle counts)")
   pol = policies.get(spec.policy)
   if pol.trace_check:   # a controller of the user's (the shipped ones are tested at batch 8 and 64)
-    line = policies.loading.order_dependent_sums(pol, spec.params, robot)
+    line = policies.checks.order_dependent_sums(pol, spec.params, robot)
     if line:
       out.append(line)
   return out
