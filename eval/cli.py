@@ -61,8 +61,31 @@ def _distributed(p):
   distributed.add_arguments(p)
 
 
+class _Version(argparse.Action):
+  """--version: batchnav's version and the pinned packages its results depend on
+  (read from the installed metadata: nothing imports JAX)."""
+
+  def __init__(self, option_strings, dest, **kw):
+    super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kw)
+
+  def __call__(self, parser, namespace, values, option_string=None):
+    import platform
+    from importlib import metadata
+    from eval.output.results import PACKAGES
+
+    def version(p):
+      try:
+        return metadata.version(p)
+      except metadata.PackageNotFoundError:
+        return "not installed"
+    deps = ", ".join(f"{p} {version(p)}" for p in PACKAGES if p != "batchnav")
+    print(f"batchnav {version('batchnav')} ({deps}; Python {platform.python_version()})")
+    parser.exit()
+
+
 def _parser() -> argparse.ArgumentParser:
-  ap = _Parser(prog="batchnav", description=__doc__.splitlines()[0])
+  ap = _Parser(prog="batchnav", description=__doc__.split("\n\n")[0].replace("\n", " "))
+  ap.add_argument("--version", action=_Version, help="print batchnav's version and its pinned packages' and exit")
   sub = ap.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
 
   p = sub.add_parser("eval", help="evaluate one controller on one scenario")

@@ -206,3 +206,13 @@ def test_every_option_of_every_subcommand_has_help():
   bare = {name: [a.option_strings[0] if a.option_strings else a.dest for a in p._actions if not a.help]
           for name, p in sub.choices.items()}
   assert not any(bare.values()), {k: v for k, v in bare.items() if v}
+
+
+def test_version_names_the_pinned_packages(capsys):
+  """`batchnav --version`: the versions a results file records, without a command."""
+  from importlib import metadata
+  assert cli.main(["--version"]) == 0
+  out = capsys.readouterr().out.strip()
+  assert out.startswith(f"batchnav {metadata.version('batchnav')} (")
+  for p in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax"):
+    assert f"{p} {metadata.version(p)}" in out, out

@@ -26,7 +26,7 @@ def readme_commands() -> list[list[str]]:
 
 
 def test_readme_lists_every_verb():
-  verbs = {c[0] for c in readme_commands()}
+  verbs = {c[0] for c in readme_commands() if not c[0].startswith("-")}   # `batchnav --version` aside
   parser_verbs = set(cli.COMMANDS)
   assert verbs == parser_verbs, (verbs ^ parser_verbs)
 
