@@ -228,6 +228,13 @@ def _range_end_doc(owner, name: str) -> str:
   return ""
 
 
+def _float_text(x: float) -> str:
+  """6 significant digits, still reading as a float: 0.0774648 (not
+  0.07746478873239437), 6.0, 1e-05."""
+  t = f"{x:.6g}"
+  return t if any(c in t for c in ".en") else t + ".0"
+
+
 def _array_text(a: np.ndarray, most: int = 24) -> str:
   """An array on one line, 4 significant digits; past `most` values, its first 6."""
   if a.size > most:
@@ -247,7 +254,7 @@ def describe_keys(spec: RunSpec) -> str:
       meta = f.metadata
       value = get_path(obj, path)
       kind = "static" if meta.get("static") else "sweepable" if isinstance(value, float) else "param"
-      shown = repr(value)
+      shown = _float_text(value) if isinstance(value, float) else repr(value)
       if getattr(value, "ndim", 0) >= 1:   # an array on one line: its shape, dtype and (first) values
         a = np.asarray(value)
         kind = f"array {a.shape} {a.dtype}"
