@@ -16,6 +16,8 @@ import sys
 from mjx_env.struct import ConfigError
 
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130      # 128 + SIGINT, as a shell reports a Ctrl-C
+RESUMABLE = ("sweep", "leaderboard", "tune")   # written cell by cell / generation by generation
 
 
 class _Parser(argparse.ArgumentParser):
@@ -436,6 +438,13 @@ def main(argv=None) -> int:
   except ConfigError as e:
     sys.stderr.write(f"batchnav: error: {e}\n")
     return EXIT_USAGE
+  except KeyboardInterrupt:   # Ctrl-C: one line, not a traceback through jax
+    again = " (the same command resumes it)" if a.cmd in RESUMABLE else ""
+    sys.stderr.write(f"batchnav: interrupted{again}\n")
+    if multi:   # no shutdown wait for peers that are stopping too
+      sys.stderr.flush()
+      os._exit(EXIT_INTERRUPTED)
+    return EXIT_INTERRUPTED
   except Exception as e:
     if multi:   # a peer died or a collective broke: fail now, one line, no shutdown wait
       distributed.abort(e)

@@ -216,3 +216,4 @@ def test_version_names_the_pinned_packages(capsys):
   assert out.startswith(f"batchnav {metadata.version('batchnav')} (")
   for p in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax"):
     assert f"{p} {metadata.version(p)}" in out, out
+

@@ -142,10 +142,11 @@ def test_refuses_to_resume_a_different_sweep(small_sweep):
 
 
 def test_kill_and_resume(tmp_path):
-  """kill -9 twice, each time inside a run's work (at a random moment of the
-  cell after the one it has just written: its compute or its write), then
-  finish (in this process): same results as an uninterrupted run, no cell
-  lost or duplicated.
+  """kill -9, then Ctrl-C (SIGINT), each inside a run's work (at a random
+  moment of the cell after the one it has just written: its compute or its
+  write), then finish (in this process): same results as an uninterrupted
+  run, no cell lost or duplicated. The Ctrl-C ends the run with one line
+  saying the same command resumes it, exit status 130, no traceback.
   A run spends ~10 s starting (imports, programs read from the cache) and
   ~0.06 s a cell here, so a kill timed from the launch would land in the
   start-up; it is timed from the run's last written cell instead."""
@@ -162,18 +163,21 @@ def test_kill_and_resume(tmp_path):
   def written() -> int:
     return sum(sweep.cell_done(out, i) for i in range(6))
 
-  for _ in range(2):
+  for sig in (signal.SIGKILL, signal.SIGINT):
     before = written()
     p = subprocess.Popen(argv + ["--out", out], env=env, stdout=subprocess.DEVNULL,
-                         stderr=subprocess.DEVNULL)
+                         stderr=subprocess.PIPE, text=True)
     end = time.monotonic() + 600
     while written() == before and p.poll() is None:
       assert time.monotonic() < end, "no cell written"
       time.sleep(0.01)
     time.sleep(rng.uniform(0.0, 0.03))   # within the next cell
     assert p.poll() is None, "the run ended before the kill"
-    p.send_signal(signal.SIGKILL)
-    p.wait()
+    p.send_signal(sig)
+    err = p.communicate(timeout=600)[1]
+    if sig == signal.SIGINT:
+      assert p.returncode == 130 and "Traceback" not in err, err
+      assert err.strip().splitlines()[-1] == "batchnav: interrupted (the same command resumes it)", err
     done.append(written())
   assert 1 <= done[0] < done[1] < 6   # the resumed run went on; cells were left for the last
   assert not os.path.exists(os.path.join(out, "sweep.json"))
