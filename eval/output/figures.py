@@ -175,8 +175,13 @@ def sweep_lines(path: str, xs, series: dict, xlabel: str, title: str) -> str:
 def animation(path: str, traj: dict, record: dict, world: dict, radius: float, lidar_angles,
               lidar_mount, episodes=(0, 1, 2), every: int = 10, max_frames: int = 60,
               backdrop: dict | None = None) -> str:
-  """Animated GIF: footprints, lidar rays and trails of a few episodes."""
-  from matplotlib.animation import FuncAnimation, PillowWriter
+  """Animated GIF: footprints, lidar rays and trails of a few episodes.
+
+  The worlds (obstacles, backdrop, axes) are drawn once; each frame restores
+  that picture and draws only what moves (trail, rays, body, title), then
+  Pillow writes the frames: a full redraw per frame cost most of an
+  evaluation's drawing time."""
+  from PIL import Image
   eps = [e for e in episodes if e < traj["pose"].shape[0]]
   fig, axes = plt.subplots(1, len(eps), figsize=(3.2 * len(eps), 2.4), squeeze=False, dpi=60)
   axes = axes[0]
@@ -192,16 +197,16 @@ def animation(path: str, traj: dict, record: dict, world: dict, radius: float, l
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
-    trail, = ax.plot([], [], color="#264653", lw=1)
-    rays = ax.plot([], [], color="#e76f51", lw=0.3, alpha=0.6)[0]
-    body = patches.Circle((0, 0), radius, facecolor="#264653aa")
+    trail, = ax.plot([], [], color="#264653", lw=1, animated=True)
+    rays = ax.plot([], [], color="#e76f51", lw=0.3, alpha=0.6, animated=True)[0]
+    body = patches.Circle((0, 0), radius, facecolor="#264653aa", animated=True)
     ax.add_patch(body)
     title = ax.set_title("", fontsize=8)
-    arts.append((trail, rays, body, title))
+    title.set_animated(True)
+    arts.append((ax, trail, rays, body, title))
 
   def update(f):
-    out = []
-    for (trail, rays, body, title), e, end in zip(arts, eps, ends):
+    for (ax, trail, rays, body, title), e, end in zip(arts, eps, ends):
       k = min(f, end)
       p = traj["pose"][e, k]
       trail.set_data(traj["pose"][e, : k + 1, 0], traj["pose"][e, : k + 1, 1])
@@ -218,13 +223,21 @@ def animation(path: str, traj: dict, record: dict, world: dict, radius: float, l
       rays.set_data(xs, ys)
       name = OUTCOMES[int(record["outcome"][e])] if k == end and traj["done"][e].any() else "running"
       title.set_text(f"episode {e}, step {k}: {name}")
-      out += [trail, rays, body, title]
-    return out
+      for a in (trail, rays, body, title):
+        ax.draw_artist(a)
 
-  anim = FuncAnimation(fig, update, frames=frames, blit=False)
-  tmp = path + ".tmp.gif"
-  anim.save(tmp, writer=PillowWriter(fps=8), dpi=60)
+  canvas = fig.canvas
+  canvas.draw()                                   # everything but the animated artists
+  still = canvas.copy_from_bbox(fig.bbox)
+  images = []
+  for f in frames:
+    canvas.restore_region(still)
+    update(f)
+    rgb = Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy())
+    images.append(rgb.quantize(colors=255, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE))
   plt.close(fig)
+  tmp = path + ".tmp.gif"
+  images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=125, loop=0)
   os.replace(tmp, path)
   return path
 
