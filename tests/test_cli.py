@@ -50,6 +50,14 @@ def test_eval_writes_results(eval_dir):
   assert not [f for f in os.listdir(eval_dir) if f.endswith(".tmp")]
 
 
+def test_timing_says_where_the_wall_went(eval_dir):
+  """summary.json's timing splits the evaluation's wall into its phases."""
+  t = results.read_json(os.path.join(eval_dir, "summary.json"))["timing"]
+  phases = [t[k] for k in ("programs_s", "prelude_s", "rollout_s", "solvability_s", "annotate_s")]
+  assert all(p >= 0 for p in phases) and t["rollout_s"] > 0 and t["programs_s"] > 0, t
+  assert abs(sum(phases) - t["wall_s"]) <= 0.01 * t["wall_s"] + 0.01, t
+
+
 def test_figures_replay_the_evaluation_in_its_own_worlds(eval_dir, monkeypatch):
   """The figures' episodes (EvalResult.figures: simulated beside the
   evaluation, from its first batch's worlds and plans) are the

@@ -141,11 +141,16 @@ def baseline(spec: config_lib.RunSpec, episodes: int, control_steps: int, proces
                               spec.env_config.substeps, control_steps, ws, params, processes)
 
 
+EVAL_PHASES = ("programs_s", "prelude_s", "rollout_s", "solvability_s", "annotate_s")   # run_episodes' timing
+
+
 def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=()) -> dict:
   """`batchnav eval` as a user runs it (a fresh process: import, resolve,
   compile or load from the persistent cache, every batch, annotation,
   results files), cold (an empty compilation cache) and then warm (the same
-  command again). Wall times of the whole command."""
+  command again). Wall times of the whole command, and of the evaluation's
+  phases (programs compiled or read from the cache, worlds and plans,
+  rollouts, solvability columns, annotation)."""
   import shutil
   import subprocess
   import sys
@@ -165,6 +170,7 @@ def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=()) -
     row[f"{label}_eval_s"] = s["timing"]["wall_s"]
     row[f"{label}_control_steps_per_s"] = s["timing"]["episode_control_steps"] / row[f"{label}_wall_s"]
     row["batch_size"] = s["timing"]["batch_size"]
+    row[f"{label}_phases_s"] = {k[:-2]: s["timing"].get(k) for k in EVAL_PHASES}   # where eval_s went
   shutil.rmtree(out, ignore_errors=True)
   return row
 

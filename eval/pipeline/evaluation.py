@@ -301,6 +301,9 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   ndev = jax.device_count()           # of every process in a multi-process run
   hook = [first_worlds] if first_worlds is not None and not distributed.is_multiprocess() else []
   made = {}   # the last batch inputs() made, reused by the batch that asks for the same episodes
+  # Where the wall goes (timing): the programs (compiled or read from the cache, before the
+  # first batch), the worlds and plans, the rollouts, the solvability columns, the annotation.
+  phases = dict.fromkeys(("programs_s", "prelude_s", "rollout_s", "solvability_s", "annotate_s"), 0.0)
   beside = envs.single_device() and envs.compile_beside()
 
   def inputs(idx, size):
@@ -310,7 +313,9 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     keys = envs.shard_worlds(rollout.episode_keys(seed, pad))
     eps = envs.shard_worlds(jnp.asarray(pad, jnp.int32))
     make = envs.compiled(prelude, keys, eps, spec.scenario_config) if beside else prelude
-    worlds, plans = make(keys, eps, spec.scenario_config)
+    t = time.perf_counter()
+    worlds, plans = jax.block_until_ready(make(keys, eps, spec.scenario_config))
+    phases["prelude_s"] += time.perf_counter() - t
     if hook:   # the first call is the first batch's episodes (or a prefix of them: fit_batch's guess)
       hook.pop()(idx, keys, eps, worlds, plans)
     args = (spec.params, keys, spec.scenario_config, spec.env_config, worlds, eps, plans)
@@ -352,6 +357,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
           f"--batch-size={batch_size}: its program needs {need / 2**30:.1f} GiB per device and the device "
           f"has {limit / 2**30:.1f} GiB; about {fit} worlds fit, or leave --batch-size out to have it chosen")
   num_batches = -(-n // bs)
+  phases["programs_s"] = time.perf_counter() - t0 - phases["prelude_s"]
   out: dict[str, list] = {}
   t_compile = None
   bar = None
@@ -363,24 +369,31 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     tb = t0 if b == 0 else time.perf_counter()
     args = inputs(idx, bs)
     keys, worlds, eps = args[1], args[4], args[5]
+    tr = time.perf_counter()
     rec = jax.block_until_ready(program(*args))
     rec = distributed.gather(rec).columns()   # every process's rows, on every process
+    phases["rollout_s"] += time.perf_counter() - tr
     if t_compile is None:
       t_compile = time.perf_counter() - tb
+    ts = time.perf_counter()
     extra = (envs.solvability_columns(env, keys, spec.scenario_config, eps, worlds, solver_program)
              if solvable else None)
     if extra is not None:
-      rec = dict(rec, **distributed.gather(extra))
+      rec = dict(rec, **jax.block_until_ready(distributed.gather(extra)))
+    phases["solvability_s"] += time.perf_counter() - ts
     for k, v in rec.items():
       out.setdefault(k, []).append(np.asarray(v)[: len(idx)])
     if bar is not None:
       bar.update(len(idx))
   if bar is not None:
     bar.close()
-  wall = time.perf_counter() - t0
+  ta = time.perf_counter()
   rec = {k: np.concatenate(v) for k, v in out.items()}
   rec = annotate(rec, episodes, spec)
-  timing = {"wall_s": wall, "first_batch_s": t_compile, "batch_size": bs, "num_batches": num_batches}
+  phases["annotate_s"] = time.perf_counter() - ta
+  wall = time.perf_counter() - t0
+  timing = {"wall_s": wall, "first_batch_s": t_compile, "batch_size": bs, "num_batches": num_batches,
+            **phases}
   return rec, timing
 
 
