@@ -20,8 +20,9 @@ Parts (`--parts list` prints them with their commands):
   x2s  MJX rollouts at 4,096 and 32,768 worlds and `batchnav eval` of
        10,000 episodes end to end, cold and warm (issue targets: MJX
        >= 5 M control steps/s at 32k, eval <= 10 s warm / 30 s cold)
-  x1s  planar rollouts to 131,072 worlds, the lidar to 262,144 worlds with
-       the BARN-class row, the C MuJoCo baseline timed >= 10 s, median of 3
+  x1s  planar rollouts to 131,072 worlds, the lidar to 262,144 worlds, the
+       C MuJoCo baseline timed >= 10 s, median of 3; then the BARN-class
+       lidar row (720 rays x 365 cylinders) on its own, its compile being long
   x4   the MJX rows again with env.contact_slots=4
   h    docs/examples/host_controller.py at 4,096 worlds (docs/your_controller.md)
   mi   the map tile index at 1,024 worlds (docs/maps.md, "The tile index")
@@ -56,11 +57,17 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
       "x2s": [("bench_mjx_e2e", 300, BN + [
           "bench", "--backends", "mjx", "--batch-sizes", "4096,32768", "--lidar-batches", "4096",
           "--baseline-episodes", "0", "--e2e-episodes", "10000", "--out", o("bench_mjx_e2e.json")])],
+      # The BARN-class lidar row has a command of its own: on an H100 its compile outran
+      # the whole part's limit, and the C MuJoCo baseline after it was lost. 4,096 worlds:
+      # its one (rays x cylinders) array is about 1 MB a world.
       "x1s": [("bench_planar_lidar", 240, BN + [
           "bench", "--backends", "planar", "--batch-sizes", "4096,32768,131072",
-          "--lidar-batches", "4096,65536,262144", "--barn-lidar", "--baseline-episodes", "1024",
+          "--lidar-batches", "4096,65536,262144", "--baseline-episodes", "1024",
           "--baseline-steps", "200", "--baseline-runs", "3", "--baseline-min-seconds", "10",
-          "--out", o("bench_planar_lidar.json")])],
+          "--out", o("bench_planar_lidar.json")]),
+              ("bench_barn_lidar", 420, BN + [
+                  "bench", "--backends", "planar", "--batch-sizes", "4096", "--lidar-batches", "4096",
+                  "--barn-lidar", "--baseline-episodes", "0", "--out", o("bench_barn_lidar.json")])],
       "x4": [("bench_mjx_k4", 200, BN + [
           "bench", "--backends", "mjx", "--batch-sizes", "4096,32768", "--lidar-batches", "4096",
           "--baseline-episodes", "0", "--set", "env.contact_slots=4", "--out", o("bench_mjx_k4.json")])],
