@@ -59,7 +59,7 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
           "--baseline-episodes", "0", "--e2e-episodes", "10000", "--out", o("bench_mjx_e2e.json")])],
       # The BARN-class lidar row has a command of its own: on an H100 its compile outran
       # the whole part's limit, and the C MuJoCo baseline after it was lost. 4,096 worlds:
-      # its one (rays x cylinders) array is about 1 MB a world.
+      # its one (rays x cylinders) array is about 1 MB a world on XLA:CPU.
       "x1s": [("bench_planar_lidar", 240, BN + [
           "bench", "--backends", "planar", "--batch-sizes", "4096,32768,131072",
           "--lidar-batches", "4096,65536,262144", "--baseline-episodes", "1024",
