@@ -72,16 +72,10 @@ class _Version(argparse.Action):
 
   def __call__(self, parser, namespace, values, option_string=None):
     import platform
-    from importlib import metadata
-    from eval.output.results import PACKAGES
-
-    def version(p):
-      try:
-        return metadata.version(p)
-      except metadata.PackageNotFoundError:
-        return "not installed"
-    deps = ", ".join(f"{p} {version(p)}" for p in PACKAGES if p != "batchnav")
-    print(f"batchnav {version('batchnav')} ({deps}; Python {platform.python_version()})")
+    from eval.output.results import package_versions
+    v = {p: x or "not installed" for p, x in package_versions().items()}
+    deps = ", ".join(f"{p} {x}" for p, x in v.items() if p != "batchnav")
+    print(f"batchnav {v['batchnav']} ({deps}; Python {platform.python_version()})")
     parser.exit()
 
 

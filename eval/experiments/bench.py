@@ -28,7 +28,7 @@ import numpy as np
 from eval.pipeline import spec as config_lib
 from eval.output import results
 from eval.pipeline import rollout
-from eval.pipeline import envs
+from eval.pipeline import envs, evaluation
 from eval.pipeline.envs import env_for
 from mjx_env import sensors
 
@@ -141,9 +141,6 @@ def baseline(spec: config_lib.RunSpec, episodes: int, control_steps: int, proces
                               spec.env_config.substeps, control_steps, ws, params, processes)
 
 
-EVAL_PHASES = ("programs_s", "prelude_s", "rollout_s", "solvability_s", "annotate_s")   # run_episodes' timing
-
-
 def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=()) -> dict:
   """`batchnav eval` as a user runs it (a fresh process: import, resolve,
   compile or load from the persistent cache, every batch, annotation,
@@ -170,7 +167,7 @@ def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=()) -
     row[f"{label}_eval_s"] = s["timing"]["wall_s"]
     row[f"{label}_control_steps_per_s"] = s["timing"]["episode_control_steps"] / row[f"{label}_wall_s"]
     row["batch_size"] = s["timing"]["batch_size"]
-    row[f"{label}_phases_s"] = {k[:-2]: s["timing"].get(k) for k in EVAL_PHASES}   # where eval_s went
+    row[f"{label}_phases_s"] = {k[:-2]: s["timing"].get(k) for k in evaluation.TIMING_PHASES}
   shutil.rmtree(out, ignore_errors=True)
   return row
 

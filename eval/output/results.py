@@ -18,14 +18,21 @@ import numpy as np
 PACKAGES = ("batchnav", "jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "numpy", "pyarrow")
 
 
-def versions() -> dict:
-  import jax
+def package_versions() -> dict:
+  """PACKAGES' installed versions (None where one is not installed), from
+  their metadata: nothing is imported."""
   out = {}
   for p in PACKAGES:
     try:
       out[p] = metadata.version(p)
     except metadata.PackageNotFoundError:
       out[p] = None
+  return out
+
+
+def versions() -> dict:
+  import jax
+  out = package_versions()
   out["python"] = platform.python_version()
   out["platform"] = platform.platform()
   dev = jax.devices()[0]

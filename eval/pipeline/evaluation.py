@@ -32,6 +32,8 @@ DEFAULT_BATCH = 4096          # worlds per batch on CPU
 FIGURE_EPISODES = 12          # episodes the figures draw (eval/output/result_plots.py)
 BYTES_PER_WORLD = 120_000     # measured peak per world of a rollout on GPU (BENCHMARKS.md), with margin
 MEMORY_FRACTION = 0.5         # of the accelerator's memory a batch may take
+# run_episodes' timing: where its wall goes, phase by phase (they sum to wall_s)
+TIMING_PHASES = ("programs_s", "prelude_s", "rollout_s", "solvability_s", "annotate_s")
 
 
 def batch_bucket(n: int) -> int:
@@ -303,7 +305,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   made = {}   # the last batch inputs() made, reused by the batch that asks for the same episodes
   # Where the wall goes (timing): the programs (compiled or read from the cache, before the
   # first batch), the worlds and plans, the rollouts, the solvability columns, the annotation.
-  phases = dict.fromkeys(("programs_s", "prelude_s", "rollout_s", "solvability_s", "annotate_s"), 0.0)
+  phases = dict.fromkeys(TIMING_PHASES, 0.0)
   beside = envs.single_device() and envs.compile_beside()
 
   def inputs(idx, size):
