@@ -191,10 +191,11 @@ def test_experiment_help_says_what_it_measures(module):
   as written, its command lines and lists unwrapped."""
   import importlib
   mod = importlib.import_module(f"eval.experiments.{module}")
-  text = mod.parser().format_help()
+  ap = mod.parser()
+  text = ap.format_help()
   first = mod.__doc__.strip().splitlines()
   assert "\n".join(first[:2]) in text, text[:300]
-  bare = [a.dest for a in mod.parser()._actions if not a.help]
+  bare = [a.dest for a in ap._actions if not a.help]
   assert not bare, bare
 
 
