@@ -26,8 +26,8 @@ Parts (`--parts list` prints them with their commands):
   x4   the MJX rows again with env.contact_slots=4
   h    docs/examples/host_controller.py at 4,096 worlds (docs/your_controller.md)
   mi   the map tile index at 1,024 worlds (docs/maps.md, "The tile index")
-  b    BARN's 300 worlds x 100 for vfh, state_machine and potential_field,
-       with barn_difficulty (docs/barn.md; dwa's is there already)
+  b    BARN's 300 worlds x 100 for vfh, state_machine, potential_field and
+       bug2, with barn_difficulty (docs/barn.md; dwa's is there already)
   bk   BARN's 50 test worlds x 20 in MJX, 4 contact slots and every slot
        (docs/barn.md, "The MJX backend on BARN")
   u    docs/tuning.md's commands ("On one GPU")
@@ -77,8 +77,10 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
       "mi": [("map_index", 240, ["-m", "eval.experiments.map_cost", "--index", "--worlds", "1024", "--seconds", "20",
                                  "--repeats", "3", "--backends", "planar,mjx", "--contact-slots", "4",
                                  "--out", o("map_lidar_index_gpu.json")])],
-      "b": [cmd for c in ("vfh", "state_machine", "potential_field") for cmd in (
-          (f"barn_{c}", 150, BN + [
+      # The first BARN compile on a machine with an empty cache takes minutes (one lidar
+      # fusion, autotuned: docs/barn.md); later ones read its tuning from the cache.
+      "b": [cmd for c in ("vfh", "state_machine", "potential_field", "bug2") for cmd in (
+          (f"barn_{c}", 300, BN + [
               "eval", "--scenario", "barn", "--policy", c, "--set", "env.backend=planar",
               "--set", "env.lidar_sigma_abs=0.02", "--set", "scenario.worlds=all", "--num-episodes", "30000",
               "--no-plots", "--out", o(f"barn300x100_{c}")]),
