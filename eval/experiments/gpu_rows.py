@@ -113,6 +113,11 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
               "--param", "d_free=0.3:2", "--param", "r_bubble=0.11:0.4", "--objective", "success",
               "--generations", "3", "--population", "4", "--episodes-per-candidate", "4", "--held-out", "32",
               "--held-out-every", "0", *tune, "--set", "env.time_limit=30", "--out", o("tune_map")]),
+          ("tune_map_pf", 150, BN + [
+              "tune", "--scenario", "map", "--set", "scenario.map=turtlebot3_world", "--policy", "potential_field",
+              "--param", "k_att=0.2:5", "--param", "eta=0.00001:0.003", "--param", "rho_0=0.2:1.0",
+              "--objective", "spl", "--generations", "4", "--population", "4", "--episodes-per-candidate", "8",
+              "--held-out", "200", "--held-out-every", "0", *tune, "--out", o("tune_map_pf")]),
           ("tune_corner_p3k24", 150, BN + [
               "tune", "--policy", "state_machine", "--scenario", "corner", "--param", "r_safe=0.3:1.0",
               "--param", "beta=0:1", "--objective", "success", "--generations", "6", "--population", "3",
