@@ -30,11 +30,12 @@ class Policy:
   init: Callable[[Any], Any]                    # params -> memory
   act: Callable[[Any, Any, Any], tuple[jax.Array, Any]]
   description: str = ""
-  needs_ranges: bool = False                    # needs the range sensors (ROSbot)
+  needs_ranges: bool | Callable[[Any], bool] = False   # needs the range sensors (ROSbot); or params -> bool
   needs_path: bool = False                      # follows obs.path (the run gets env.path_points)
   needs_full_scan: bool = False                 # reads the scan by ray index over a full circle
   trace_check: bool = False                     # loaded from a user's file/module: check by abstract trace
   source: str | None = None                     # a loaded controller's source file, named in its trace errors
+  check_robot: Callable[[Any, RobotSpec, str], None] | None = None   # (params, robot, prefix): fits the robot?
 
   def check(self, params, robot: RobotSpec | None = None, prefix="policy.") -> None:
     if self.trace_check:   # a loaded controller (policies/loading.py): a pytree of numbers, before validate
@@ -47,7 +48,10 @@ class Policy:
       raise struct.ConfigError(
           f"policy={self.name!r} reads a full-circle scan by ray index; robot={robot.name!r}'s lidar covers "
           f"{math.degrees(robot.lidar.fov):.0f} deg")
-    if self.needs_ranges and robot is not None and robot.ranges is None:
+    if self.check_robot is not None and robot is not None:
+      self.check_robot(params, robot, prefix)
+    needs = self.needs_ranges(params) if callable(self.needs_ranges) else self.needs_ranges
+    if needs and robot is not None and robot.ranges is None:
       raise struct.ConfigError(
           f"policy={self.name!r} needs range sensors, which robot={robot.name!r} does not have")
     if self.trace_check and robot is not None:

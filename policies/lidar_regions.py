@@ -8,8 +8,20 @@ min(min(ranges[a:b]), 12), so +inf (no return) reads as 12 m:
   right [539:610]  fright [611:684]  front [0:35]  front2 [683:719]
   fleft [36:107]   left [108:179]
 As in the report, rays 35, 107, 179 and 610 belong to no region, 683 belongs
-to both fright and front2, and 719 (-0.5 deg) to none. (A scan with another
-ray count gets the same slices scaled by num_rays / 720, rounded.)
+to both fright and front2, and 719 (-0.5 deg) to none. (A full-circle scan
+from angle 0 with another ray count gets the same slices scaled by
+num_rays / 720, rounded.) Any other scan (a partial one such as the
+Jackal's 270 deg, or a circle starting elsewhere) gets each region by angle:
+the rays whose angles lie within the region's first and last ray, from
+-90.5 deg (right) to +89 deg (left), so any scan covering that half circle
+fits; one that does not is refused before compiling.
+
+Scaled to other robots (`default_params`): the obstacle threshold d is 2.5
+footprint radii, the ROSbot's 0.3 m at its 0.12 m radius (0.4125 m on the
+Jackal, 0.2625 m on the TurtleBot3). The front IR pair is ROSbot hardware:
+on a robot without range sensors `policy.front_ir=false` drops the two IR
+terms from navigate() and runs on the lidar alone (the run is refused with
+that hint otherwise).
 
 Each step (v m/s, w rad/s; d = 0.3 m):
   0. backward hold: while time < back_until -> (-v_back, 0) = (-0.1, 0) and
@@ -50,6 +62,8 @@ Report code the rules rest on, and the choices made here:
 """
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 
@@ -80,6 +94,8 @@ class Params:
   orient_clear: float = P(1.0, lo=0.0, hi=12.0, doc="front/front2 must exceed this to correct [m]")
   range_clip: float = P(12.0, lo=0.0, hi=100.0, doc="region minima clipped here [m]")
   orient_check_fleft: bool = S(False, doc="rotate() also needs fleft > d (the report tests left twice)")
+  front_ir: bool = S(True, doc="navigate() also needs the two front IR ranges > d; false: the lidar alone "
+                               "(a robot without range sensors)")
 
   def check(self, prefix="policy."):
     struct.require(self.d < self.orient_clear,
@@ -92,9 +108,18 @@ class Memory:
   branch: jax.Array       # () int32 branch that set this step's command
 
 
+ROSBOT_RADIUS = 0.12   # [m] rosbot2's footprint disc, which d = 0.3 m was set for
+D_RADII = 2.5          # d in footprint radii
+
+
 def default_params(robot) -> Params:
-  del robot
-  return Params()
+  if robot is None or abs(robot.radius - ROSBOT_RADIUS) < 1e-9:
+    return Params()
+  return Params(d=D_RADII * robot.radius)
+
+
+def needs_ranges(params: Params) -> bool:
+  return bool(params.front_ir)
 
 
 def init(params: Params) -> Memory:
@@ -102,18 +127,68 @@ def init(params: Params) -> Memory:
   return Memory(back_until=jnp.asarray(-jnp.inf, jnp.float32), branch=jnp.asarray(FORWARD, jnp.int32))
 
 
-def region_slices(num_rays: int) -> dict[str, tuple[int, int]]:
-  if num_rays == 720:
-    return dict(SLICES_720)
-  s = num_rays / 720.0
-  return {k: (int(round(a * s)), int(round(b * s))) for k, (a, b) in SLICES_720.items()}
+def _wrap_deg(a: float) -> float:
+  return (a + 180.0) % 360.0 - 180.0
 
 
-def regions(ranges: jax.Array, clip: float = 12.0) -> dict[str, jax.Array]:
-  """lidar_callback: min over each slice, then min with `clip` (inf -> clip)."""
+def region_angles() -> dict[str, tuple[float, float]]:
+  """Each region's first and last ray in the report's 720-ray layout, in
+  degrees counterclockwise from forward, wrapped to [-180, 180)."""
+  return {k: (_wrap_deg(0.5 * a), _wrap_deg(0.5 * (b - 1))) for k, (a, b) in SLICES_720.items()}
+
+
+def region_slices(num_rays: int, angle_min: float = 0.0,
+                  angle_increment: float | None = None) -> dict[str, tuple[int, int]]:
+  """Each region's rays as a half-open index range of the scan. A full circle
+  from angle 0 (angle_increment 2 pi / num_rays, the default) uses the
+  report's slices, scaled by num_rays / 720 where that differs; any other
+  layout takes the rays within each region's angles (region_angles) and
+  raises ConfigError for a region the scan does not cover."""
+  inc = 2.0 * math.pi / num_rays if angle_increment is None else float(angle_increment)
+  if abs(angle_min) < 1e-9 and abs(inc * num_rays - 2.0 * math.pi) < 1e-6:
+    if num_rays == 720:
+      return dict(SLICES_720)
+    s = num_rays / 720.0
+    return {k: (int(round(a * s)), int(round(b * s))) for k, (a, b) in SLICES_720.items()}
+  out = {}
+  tol = 1e-4   # [rays]: a region edge that falls on a ray keeps it
+  for k, (lo, hi) in region_angles().items():
+    a = math.ceil(((math.radians(lo) - angle_min) % (2.0 * math.pi)) / inc - tol)
+    b = math.floor(((math.radians(hi) - angle_min) % (2.0 * math.pi)) / inc + tol)
+    if a < 0 or b > num_rays - 1 or a > b:
+      last = math.degrees(angle_min + inc * (num_rays - 1))
+      raise struct.ConfigError(
+          f"policy=lidar_regions: region {k} ({lo:+.1f} to {hi:+.1f} deg) lies outside the scan "
+          f"({math.degrees(angle_min):+.1f} to {last:+.1f} deg); its regions need -90.5 to +89 deg")
+    out[k] = (a, b + 1)
+  return out
+
+
+def regions(ranges: jax.Array, clip: float = 12.0, angle_min: float = 0.0,
+            angle_increment: float | None = None) -> dict[str, jax.Array]:
+  """lidar_callback: min over each region's rays, then min with `clip` (inf -> clip)."""
   n = ranges.shape[-1]
   return {k: jnp.minimum(jnp.min(ranges[..., a:b], axis=-1), clip)
-          for k, (a, b) in region_slices(n).items()}
+          for k, (a, b) in region_slices(n, angle_min, angle_increment).items()}
+
+
+def scan_regions(scan, clip: float = 12.0) -> dict[str, jax.Array]:
+  """regions() of a LaserScan, by its own (static) layout."""
+  inc = scan.angle_increment if scan.angle_increment else None
+  return regions(scan.ranges, clip, scan.angle_min, inc)
+
+
+def check_robot(params: Params, robot, prefix: str = "policy.") -> None:
+  """The regions fit the robot's scan, and the IR pair is there if used (before any compile)."""
+  if params.front_ir and robot.ranges is None:
+    raise struct.ConfigError(
+        f"policy=lidar_regions needs range sensors, which robot={robot.name!r} does not have; "
+        f"set {prefix}front_ir=false to run on the lidar alone")
+  lid = robot.lidar
+  try:
+    region_slices(lid.num_rays, lid.angle_min, lid.angle_increment)
+  except struct.ConfigError as e:
+    raise struct.ConfigError(f"{e} (robot={robot.name!r})") from None
 
 
 def goal_error(obs) -> jax.Array:
@@ -124,8 +199,11 @@ def goal_error(obs) -> jax.Array:
 
 def act(params: Params, memory: Memory, obs):
   p = params
-  reg = regions(obs.scan.ranges, p.range_clip)
-  ir_fl, ir_fr = obs.ranges[FL], obs.ranges[FR]
+  reg = scan_regions(obs.scan, p.range_clip)
+  if p.front_ir:
+    ir_fl, ir_fr = obs.ranges[FL], obs.ranges[FR]
+  else:   # the lidar alone: the IR terms always pass
+    ir_fl = ir_fr = jnp.asarray(jnp.inf, jnp.float32)
   t = obs.time
   d = p.d
   # navigate()
@@ -165,5 +243,5 @@ def idle(params: Params, memory: Memory, obs, tw) -> jax.Array:
 
 
 POLICY = Policy(name="lidar_regions", params_cls=Params, default_params=default_params,
-                init=init, act=act, needs_ranges=True, needs_full_scan=True,
+                init=init, act=act, needs_ranges=needs_ranges, check_robot=check_robot,
                 description="[004] ROSbot lidar regions + front IR, timed back-up, goal orientation")

@@ -302,6 +302,71 @@ def test_lidar_regions_slices_and_clip():
   assert all(float(v) == 12.0 for v in lr.regions(jnp.asarray(s)).values())
 
 
+def test_lidar_regions_regions_by_angle_on_a_partial_scan():
+  """On the Jackal's 270 deg scan each region is the rays within the report's
+  angles for it (its first to last ray, in degrees from forward); the
+  full circle from 0 keeps the report's slices; a scan that misses part of
+  the front half circle is refused, naming the region."""
+  jackal = mjx_env.robots.get("jackal").lidar
+  sl = lr.region_slices(jackal.num_rays, jackal.angle_min, jackal.angle_increment)
+  ang = np.degrees(jackal.angles().astype(np.float64))
+  for k, (lo, hi) in lr.region_angles().items():
+    a, b = sl[k]
+    inside = np.nonzero((ang >= lo - 1e-3) & (ang <= hi + 1e-3))[0]
+    assert (a, b) == (inside[0], inside[-1] + 1), k
+  assert lr.region_angles()["right"] == (-90.5, -55.5) and lr.region_angles()["left"] == (54.0, 89.0)
+  assert lr.region_slices(720, 0.0, 2 * math.pi / 720) == lr.SLICES_720
+  with pytest.raises(ConfigError, match=r"region right \(-90.5 to -55.5 deg\) lies outside the scan"):
+    lr.region_slices(241, math.radians(-60.0), math.radians(0.5))
+
+
+def jackal_obs(hit_deg=None, value=0.3, goal=(5.0, 0.0)):
+  lid = mjx_env.robots.get("jackal").lidar
+  s = np.full(lid.num_rays, np.inf, np.float32)
+  if hit_deg is not None:
+    s[int(np.argmin(np.abs(np.degrees(lid.angles()) - hit_deg)))] = value
+  f = jnp.float32
+  return Observation(
+      scan=LaserScan(ranges=jnp.asarray(s), angle_min=lid.angle_min, angle_increment=lid.angle_increment,
+                     range_min=lid.range_min, range_max=lid.range_max),
+      ranges=jnp.zeros((0,), f), imu_yaw=jnp.zeros((), f), odom=jnp.zeros((3,), f),
+      odom_distance=jnp.zeros((), f), goal=jnp.asarray(goal, f), twist=jnp.zeros((2,), f),
+      time=jnp.asarray(T0, f))
+
+
+@pytest.mark.parametrize("hit_deg, value, expect", [
+    (None, 0.3, (0.2, 0.0, F)),        # nothing in range: forward
+    (10.0, 0.4, (0.0, 0.4, L)),        # front inside d = 2.5 x 0.165 m: turn left
+    (-30.0, 0.4, (0.0, 0.4, L)),       # fright
+    (10.0, 0.42, (0.2, 0.0, F)),       # just outside the Jackal's d (0.4125 m)
+    (120.0, 0.1, (0.2, 0.0, F)),       # behind the regions (ray at +120 deg): ignored
+])
+def test_lidar_regions_on_the_jackal_without_ir(hit_deg, value, expect, lr_jit):
+  """The ROSbot's rules on the Jackal: regions by angle on its 270 deg scan,
+  d in footprint radii, and the lidar alone (front_ir=false); the robot
+  without range sensors is refused unless front_ir is off."""
+  pol = policies.get("lidar_regions")
+  jackal = mjx_env.robots.get("jackal")
+  p = pol.default_params(jackal)
+  assert p.d == pytest.approx(2.5 * 0.165) and pol.default_params(mjx_env.robots.get("rosbot2")).d == 0.3
+  with pytest.raises(ConfigError, match="front_ir=false"):
+    pol.check(p, jackal)
+  p = p.replace(front_ir=False)
+  pol.check(p, jackal)
+  mem = lr.init(p)
+  tw, m = lr_jit(p, mem, jackal_obs(hit_deg, value))
+  np.testing.assert_allclose(np.asarray(tw), expect[:2], atol=1e-6)
+  assert int(m.branch) == expect[2]
+
+
+def test_lidar_regions_front_ir_off_ignores_the_ir(lr_jit):
+  p = lr.Params(front_ir=False)
+  mem, obs = lr_case(LR_CASES["left_ir_fl_blocked"])
+  tw, m = lr_jit(p, mem, obs)
+  np.testing.assert_allclose(np.asarray(tw), [0.2, 0.0])
+  assert int(m.branch) == F
+
+
 def test_lidar_regions_timed_back(mode, lr_jit):
   """The backward state lasts back_time (1.0 s = 10 control periods from the
   trigger), overrides everything meanwhile, then releases."""
