@@ -26,8 +26,9 @@ Parts (`--parts list` prints them with their commands):
   x4   the MJX rows again with env.contact_slots=4
   h    docs/examples/host_controller.py at 4,096 worlds (docs/your_controller.md)
   mi   the map tile index at 1,024 worlds (docs/maps.md, "The tile index")
-  b    BARN's 300 worlds x 100 for vfh, state_machine, potential_field and
-       bug2, with barn_difficulty (docs/barn.md; dwa's is there already)
+  b    BARN's 300 worlds x 100 for vfh, state_machine, potential_field,
+       bug2, subsumption(state_machine) and lidar_regions, with
+       barn_difficulty (docs/barn.md; dwa's is there already)
   bk   BARN's 50 test worlds x 20 in MJX, 4 contact slots and every slot
        (docs/barn.md, "The MJX backend on BARN")
   u    docs/tuning.md's commands ("On one GPU")
@@ -47,6 +48,13 @@ from eval import experiments
 
 MIN_START = 20          # [s] of budget a command needs left to start
 BN = ["-m", "eval.cli"]   # `batchnav`, without the console script (a checkout on PYTHONPATH does)
+
+
+# BARN's 300 x 100 (part b): (--policy, the files' name, extra arguments). dwa's was run before.
+BARN_300X100 = (("vfh", "vfh", ()), ("state_machine", "state_machine", ()),
+                ("potential_field", "potential_field", ()), ("bug2", "bug2", ()),
+                ("subsumption(state_machine)", "subsumption", ()),
+                ("lidar_regions", "lidar_regions", ("--set", "policy.front_ir=false")))
 
 
 def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
@@ -79,13 +87,13 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
                                  "--out", o("map_lidar_index_gpu.json")])],
       # The first BARN compile on a machine with an empty cache takes minutes (one lidar
       # fusion, autotuned: docs/barn.md); later ones read its tuning from the cache.
-      "b": [cmd for c in ("vfh", "state_machine", "potential_field", "bug2") for cmd in (
-          (f"barn_{c}", 300, BN + [
-              "eval", "--scenario", "barn", "--policy", c, "--set", "env.backend=planar",
+      "b": [cmd for c, name, extra in BARN_300X100 for cmd in (
+          (f"barn_{name}", 300, BN + [
+              "eval", "--scenario", "barn", "--policy", c, *extra, "--set", "env.backend=planar",
               "--set", "env.lidar_sigma_abs=0.02", "--set", "scenario.worlds=all", "--num-episodes", "30000",
-              "--no-plots", "--out", o(f"barn300x100_{c}")]),
-          (f"barn_difficulty_{c}", 60, ["-m", "eval.experiments.barn_difficulty", o(f"barn300x100_{c}"),
-                                        "--out", o(f"barn_difficulty_{c}_300x100")]))],
+              "--no-plots", "--out", o(f"barn300x100_{name}")]),
+          (f"barn_difficulty_{name}", 60, ["-m", "eval.experiments.barn_difficulty", o(f"barn300x100_{name}"),
+                                           "--out", o(f"barn_difficulty_{name}_300x100")]))],
       "bk": [(f"barn_mjx_k{k}", 240, BN + [
           "eval", "--scenario", "barn", "--policy", "dwa", "--set", "env.backend=mjx",
           "--set", "env.lidar_sigma_abs=0.02", "--set", f"env.contact_slots={k}", "--num-episodes", "1000",
