@@ -328,3 +328,39 @@ def test_hooks_global_path_and_annotate():
   ot0 = barn.optimal_time(0)
   np.testing.assert_allclose(out["barn_score"], [ot0 / 20.0, 0.0, 0.5])
   np.testing.assert_allclose(out["optimal_time_s"], barn.optimal_time([0, 6, 0]))
+
+
+def test_world_id_names_the_world_only_without_jitter(gen):
+  """Equal ids mean equal worlds, starts and goals, bit for bit; a start
+  jitter makes every episode its own."""
+  cfg, f = gen
+  ids = barn.world_id(cfg, np.arange(100))
+  np.testing.assert_array_equal(ids, np.asarray(barn.world_index(cfg, jnp.arange(100))))
+  w = f(cfg, jax.random.split(jax.random.PRNGKey(3), 100), jnp.arange(100))
+  for a, b in [(0, 50), (7, 57)]:   # 50 test worlds: episode e and e + 50 run one world
+    assert ids[a] == ids[b]
+    for x in jax.tree.leaves(jax.tree.map(lambda t: np.asarray(t[a]) == np.asarray(t[b]), w)):
+      assert np.all(x)
+  assert barn.world_id(barn.BarnConfig(start_xy_jitter=0.1), np.arange(4)) is None
+  assert barn.world_id(barn.BarnConfig(start_yaw_jitter=0.1), np.arange(4)) is None
+
+
+def test_repeated_worlds_run_the_solver_once(monkeypatch):
+  """An evaluation of BARN's repeats computes a world's solvability and
+  shortest path once: batches whose worlds all ran before read them, with
+  the values the solver gives every episode's world."""
+  from eval.pipeline import envs, evaluation, rollout
+  from eval.pipeline import spec as config_lib
+  spec = config_lib.resolve("barn", "state_machine", None,
+                            ["env.backend=planar", "env.time_limit=0.5", "scenario.worlds=0:2"])
+  calls = []
+  real = envs.solvability_columns
+  monkeypatch.setattr(envs, "solvability_columns", lambda *a, **k: calls.append(1) or real(*a, **k))
+  eps = np.arange(6)
+  rec, _ = evaluation.run_episodes(spec, eps, 0, batch_size=2)
+  assert len(calls) == 1
+  env = envs.env_for(spec)
+  ok, length = envs.solver(env)[1](envs.worlds_of(env, rollout.episode_keys(0, eps), eps), spec.scenario_config)
+  np.testing.assert_array_equal(rec["solvable"], np.asarray(ok))
+  np.testing.assert_array_equal(rec["shortest_path_m"], np.asarray(length))
+  assert rec["shortest_path_m"].dtype == np.float32 and rec["solvable"].dtype == bool

@@ -360,6 +360,10 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
           f"has {limit / 2**30:.1f} GiB; about {fit} worlds fit, or leave --batch-size out to have it chosen")
   num_batches = -(-n // bs)
   phases["programs_s"] = time.perf_counter() - t0 - phases["prelude_s"]
+  # Episodes that run one world (barn's repeats) share its solvability columns: a batch whose
+  # worlds all ran in earlier batches reads them instead of running the solver again.
+  ids = env.info.world_id(spec.scenario_config, episodes) if solvable and env.info.world_id else None
+  known: dict[int, tuple] = {}
   out: dict[str, list] = {}
   t_compile = None
   bar = None
@@ -378,10 +382,17 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     if t_compile is None:
       t_compile = time.perf_counter() - tb
     ts = time.perf_counter()
-    extra = (envs.solvability_columns(env, keys, spec.scenario_config, eps, worlds, solver_program)
-             if solvable else None)
-    if extra is not None:
-      rec = dict(rec, **jax.block_until_ready(distributed.gather(extra)))
+    bid = ids[b * bs:(b + 1) * bs] if ids is not None else None
+    if bid is not None and all(int(i) in known for i in bid):
+      ok, sp = zip(*(known[int(i)] for i in bid))
+      rec = dict(rec, solvable=np.asarray(ok), shortest_path_m=np.asarray(sp))
+    elif solvable:
+      extra = envs.solvability_columns(env, keys, spec.scenario_config, eps, worlds, solver_program)
+      if extra is not None:
+        extra = {k: np.asarray(v) for k, v in jax.block_until_ready(distributed.gather(extra)).items()}
+        rec = dict(rec, **extra)
+        if bid is not None:
+          known.update((int(i), (extra["solvable"][j], extra["shortest_path_m"][j])) for j, i in enumerate(bid))
     phases["solvability_s"] += time.perf_counter() - ts
     for k, v in rec.items():
       out.setdefault(k, []).append(np.asarray(v)[: len(idx)])

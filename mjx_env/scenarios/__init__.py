@@ -49,6 +49,10 @@ class ScenarioInfo:
   box_index        (cfg, range_max) -> mjx_env.maps.lidar_index.BoxIndex or
                    None: which box slots a lidar can see from each tile, for
                    scenarios whose box slots are the same in every world (map)
+  world_id         (cfg, episode indices) -> (N,) int64 or None: episodes with
+                   equal ids run the same world, start and goal bit for bit
+                   (barn without start jitter: the world index), so their
+                   solvability and shortest path are computed once
   """
   episode_indexed: bool = False
   robot_default: str | None = None
@@ -58,6 +62,7 @@ class ScenarioInfo:
   annotate: Callable | None = None
   backdrop: Callable | None = None
   box_index: Callable | None = None
+  world_id: Callable | None = None
 
 
 def info(name: str) -> ScenarioInfo:
@@ -71,7 +76,8 @@ def info(name: str) -> ScenarioInfo:
       global_path=getattr(mod, "global_path", None),
       annotate=getattr(mod, "annotate", None),
       backdrop=getattr(mod, "backdrop", None),
-      box_index=getattr(mod, "box_index", None))
+      box_index=getattr(mod, "box_index", None),
+      world_id=getattr(mod, "world_id", None))
 
 
 def get(name: str):

@@ -142,6 +142,16 @@ def world_index(cfg: BarnConfig, episode_index) -> jax.Array:
   return sel[jnp.asarray(episode_index, jnp.int32) % len(cfg.selection)]
 
 
+def world_id(cfg: BarnConfig, episodes) -> np.ndarray | None:
+  """The world index of each episode where the start has no jitter (then an
+  episode's world, start and goal are its world index's, bit for bit: the
+  jitter draws are multiplied by 0), else None."""
+  if cfg.start_xy_jitter or cfg.start_yaw_jitter:
+    return None
+  sel = np.asarray(cfg.selection, np.int64)
+  return sel[np.asarray(episodes, np.int64) % len(sel)]
+
+
 def generate(cfg: BarnConfig, key: jax.Array, robot_radius: float,
              episode_index: jax.Array) -> World:
   """World selection[episode_index % n]: its cylinders in pillar slots
