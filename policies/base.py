@@ -11,7 +11,6 @@ are pure, jittable and vmappable. twist is (v [m/s], w [rad/s]), shape (2,).
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any, Callable
 
 import jax
@@ -32,7 +31,6 @@ class Policy:
   description: str = ""
   needs_ranges: bool | Callable[[Any], bool] = False   # needs the range sensors (ROSbot); or params -> bool
   needs_path: bool = False                      # follows obs.path (the run gets env.path_points)
-  needs_full_scan: bool = False                 # reads the scan by ray index over a full circle
   trace_check: bool = False                     # loaded from a user's file/module: check by abstract trace
   source: str | None = None                     # a loaded controller's source file, named in its trace errors
   check_robot: Callable[[Any, RobotSpec, str], None] | None = None   # (params, robot, prefix): fits the robot?
@@ -44,10 +42,6 @@ class Policy:
     chk = getattr(params, "check", None)
     if chk is not None:
       chk(prefix)
-    if self.needs_full_scan and robot is not None and not robot.lidar.full_circle:
-      raise struct.ConfigError(
-          f"policy={self.name!r} reads a full-circle scan by ray index; robot={robot.name!r}'s lidar covers "
-          f"{math.degrees(robot.lidar.fov):.0f} deg")
     if self.check_robot is not None and robot is not None:
       self.check_robot(params, robot, prefix)
     needs = self.needs_ranges(params) if callable(self.needs_ranges) else self.needs_ranges

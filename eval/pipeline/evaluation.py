@@ -389,7 +389,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     elif solvable:
       extra = envs.solvability_columns(env, keys, spec.scenario_config, eps, worlds, solver_program)
       if extra is not None:
-        extra = {k: np.asarray(v) for k, v in jax.block_until_ready(distributed.gather(extra)).items()}
+        extra = distributed.gather(extra)   # numpy arrays, every process's rows
         rec = dict(rec, **extra)
         if bid is not None:
           known.update((int(i), (extra["solvable"][j], extra["shortest_path_m"][j])) for j, i in enumerate(bid))
