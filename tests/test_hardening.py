@@ -136,8 +136,9 @@ def test_every_key_of_every_scenario_and_controller_is_described():
   from eval.pipeline import spec as config_lib
   from mjx_env import scenarios
   runs = [(sc, "state_machine", None) for sc in scenarios.SCENARIOS]
-  runs += [("clutter", p, "rosbot2" if p in ("rosbot_ranges", "lidar_regions") else None)
-           for p in policies.names()]
+  shipped = [p for p in policies.names() if not policies.get(p).trace_check]   # not other tests' loaded ones
+  runs += [("clutter", p, "rosbot2" if policies.get(p).needs_ranges else None)   # the ROSbot's range sensors
+           for p in shipped]
   runs += [("clutter", "state_machine", r) for r in ("rosbot2", "jackal")]
   for sc, pol, robot in runs:
     text = config_lib.describe_keys(config_lib.resolve(sc, pol, robot))
