@@ -148,8 +148,7 @@ def world_id(cfg: BarnConfig, episodes) -> np.ndarray | None:
   jitter draws are multiplied by 0), else None."""
   if cfg.start_xy_jitter or cfg.start_yaw_jitter:
     return None
-  sel = np.asarray(cfg.selection, np.int64)
-  return sel[np.asarray(episodes, np.int64) % len(sel)]
+  return np.asarray(world_index(cfg, np.asarray(episodes)), np.int64)
 
 
 def generate(cfg: BarnConfig, key: jax.Array, robot_radius: float,
