@@ -1,13 +1,15 @@
 """The figures the pages leave to a GPU, in one command, part by part:
 
-  python -m eval.experiments.gpu_rows [--parts x2s,x1s,...] [--budget 540] [--out results/gpu_rows]
-      [--dry-run]
+  python -m eval.experiments.gpu_rows [--parts x2s,x1s,...] [--only NAME,...] [--budget 540]
+      [--out results/gpu_rows] [--dry-run]
 
 Each part is one or more of the commands BENCHMARKS.md and docs/ give for
 their GPU rows, run as a user runs them (a fresh process each, `python -m
 eval.cli` standing for `batchnav`), in the order the parts are named, each
 writing its JSON (and results directories) under OUT. The budget is the
-wall time in seconds the whole run may take: a command that would start
+wall time in seconds the whole run may take (`--only` keeps, of the
+parts named, the commands of those names, e.g. `--parts b --only
+barn_bug2,barn_difficulty_bug2`): a command that would start
 with less than MIN_START seconds of it left is skipped, and one that runs
 past its own limit or the budget's end is stopped (SIGTERM, then SIGKILL),
 so a run on a leased machine ends inside its lease with every finished
@@ -143,6 +145,7 @@ def parser() -> argparse.ArgumentParser:
   ap = experiments.argument_parser("python -m eval.experiments.gpu_rows", __doc__)
   ap.add_argument("--parts", default=",".join(PART_NAMES),
                   help=f"comma list of {', '.join(PART_NAMES)}, run in that order; `list` prints them")
+  ap.add_argument("--only", default="", help="comma list of command names to keep of the parts named (all if empty)")
   ap.add_argument("--budget", type=float, default=3600.0, help="wall seconds for the whole run")
   ap.add_argument("--out", default="results/gpu_rows", help="directory for rows.json, the logs and every part's files")
   ap.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
@@ -207,6 +210,15 @@ def main(argv=None) -> int:
     print(f"gpu_rows: error: --budget must be > 0 seconds, got {a.budget:g}", file=sys.stderr)
     return 2
   parts = _parts(a.out)
+  only = [c for c in a.only.split(",") if c]
+  if only:
+    known = {cname for n in names for cname, _, _ in parts[n]}
+    if any(c not in known for c in only):
+      c = next(c for c in only if c not in known)
+      print(f"gpu_rows: error: --only: {c!r} is no command of the parts named; "
+            f"choose from {', '.join(sorted(known))}", file=sys.stderr)
+      return 2
+    parts = {n: [cmd for cmd in parts[n] if cmd[0] in only] for n in names}
   if a.dry_run:
     for n in names:
       for cname, lim, args in parts[n]:
