@@ -25,7 +25,9 @@ def command(name: str, n: int, seed: int, extra: str = "", versions: dict | None
 
 
 def write(out: str, name: str, report: dict | None, lines: list[str]) -> str:
-  """NAME.json (the report, if given) and NAME.md (the lines); returns the text."""
+  """NAME.json (the report, if given) and NAME.md (the lines) in out (made if
+  missing); returns the text."""
+  os.makedirs(out, exist_ok=True)
   if report is not None:
     results.write_json(os.path.join(out, f"{name}.json"), report)
   text = "\n".join(lines) + "\n"
