@@ -413,6 +413,8 @@ def _enable_compile_cache() -> None:
     return   # a read-only home: run without the cache
   jax.config.update("jax_compilation_cache_dir", d)
   jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+  from eval.pipeline import program_cache   # the traced programs beside the compiled ones
+  program_cache.set_dir(os.path.join(d, "programs"))
 
 
 def main(argv=None) -> int:

@@ -168,6 +168,7 @@ def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=()) -
     row[f"{label}_control_steps_per_s"] = s["timing"]["episode_control_steps"] / row[f"{label}_wall_s"]
     row["batch_size"] = s["timing"]["batch_size"]
     row[f"{label}_phases_s"] = {k[:-2]: s["timing"].get(k) for k in evaluation.TIMING_PHASES}
+    row[f"{label}_first_rollout_at_s"] = s["timing"].get("first_rollout_at_s")   # since the process started
   shutil.rmtree(out, ignore_errors=True)
   return row
 

@@ -20,7 +20,7 @@ import numpy as np
 from jax._src import config as jax_config   # trace_context: the thread's jax settings, as jit's cache keys them
 
 import policies
-from eval.pipeline import distributed, rollout
+from eval.pipeline import distributed, program_cache, rollout
 from eval.pipeline.spec import RunSpec
 from mjx_env import NavEnv, planning, world_key
 from mjx_env.planning import arena_extent
@@ -33,7 +33,7 @@ _COMPILED_LOCK = threading.Lock()
 COMPILED_KEEP = 32   # programs kept per process (a leaderboard's 8 entries ahead and the current: 27)
 
 
-def compiled(fn, *args):
+def compiled(fn, *args, recipe=None):
   """The jitted `fn` compiled ahead of time for `args`' shapes, dtypes and
   shardings (arrays or jax.ShapeDtypeStructs), once per process: repeated
   evaluations of one configuration share the compile, as repeated calls of
@@ -42,7 +42,10 @@ def compiled(fn, *args):
   its own (evaluation.prepare compiles in background threads). Keyed, as
   jit's cache is, also on the calling thread's jax settings (x64, the
   default device, ...): a program compiled under other settings is not
-  handed out."""
+  handed out. With a `recipe` (program_cache.evaluation_recipe: what built
+  `fn`, for a key that holds across processes) the program is exported to,
+  or read from, the program cache on disk (program_cache.py), so a later
+  process skips tracing it."""
   leaves, tree = jax.tree.flatten(args)
   key = (fn, tree, tuple((jax.api_util.shaped_abstractify(x), getattr(x, "sharding", None)) for x in leaves),
          jax_config.trace_context())
@@ -57,7 +60,8 @@ def compiled(fn, *args):
       _COMPILED.move_to_end(key)
   if mine:
     try:
-      fut.set_result(fn.lower(*args).compile())
+      prog = program_cache.compiled(fn, args, recipe) if recipe is not None else None
+      fut.set_result(prog if prog is not None else fn.lower(*args).compile())
     except BaseException as e:
       with _COMPILED_LOCK:
         if _COMPILED.get(key) is fut:

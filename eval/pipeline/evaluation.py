@@ -21,7 +21,7 @@ import numpy as np
 import policies
 from eval.output import results
 from eval.output.results import versions
-from eval.pipeline import distributed, envs, rollout
+from eval.pipeline import distributed, envs, program_cache, rollout
 from eval.pipeline import spec as config_lib
 from eval.stats import metrics
 from mjx_env import planning as solvability
@@ -178,8 +178,9 @@ class FigureRun:
   compiles no world generation. `result()` waits for it and returns
   (episode indices, trajectories), or raises what the thread raised."""
 
-  def __init__(self, env, policy, params, num: int):
+  def __init__(self, env, policy, params, num: int, recipe=None):
     self.env, self.policy, self.params, self.num = env, policy, params, num
+    self.recipe = recipe   # program_cache's, where the figure program is kept (_recipe)
     self.episodes = None
     self._thread = None
     self._out = None
@@ -195,8 +196,11 @@ class FigureRun:
 
   def _run(self, keys, eps, worlds, plans) -> None:
     try:
+      program = rollout.trajectory_program(self.env, self.policy, True)
+      if self.recipe is not None:   # read from the program cache, not traced, on a warm start
+        program = envs.compiled(program, self.params, keys, eps, worlds, plans, recipe=self.recipe)
       self._out = (True, rollout.trajectories(self.env, self.policy, self.params, keys, eps,
-                                              worlds=worlds, plans=plans))
+                                              worlds=worlds, plans=plans, program=program))
     except BaseException as e:   # noqa: BLE001 - handed to result()
       self._out = (False, e)
 
@@ -225,6 +229,20 @@ def config_hash(spec: config_lib.RunSpec) -> str:
   return hashlib.sha256(json.dumps(results.jsonable(spec.to_dict()), sort_keys=True).encode()).hexdigest()
 
 
+def process_age_s() -> float | None:
+  """Seconds since this process started (Linux's /proc; None elsewhere):
+  `timing.first_rollout_at_s`, when a command started computing, start-up,
+  imports and programs included."""
+  try:
+    with open("/proc/self/stat") as f:
+      start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
+    with open("/proc/uptime") as f:
+      uptime = float(f.read().split()[0])
+    return uptime - start_ticks / os.sysconf("SC_CLK_TCK")
+  except (OSError, ValueError, IndexError):
+    return None
+
+
 def _padded(idx, size):
   return np.concatenate([idx, idx[-1] + 1 + np.arange(size - len(idx))]) if len(idx) < size else idx
 
@@ -251,12 +269,20 @@ def _submit(pool, spec, seed, idx, size, run, prelude, fns):
   output shapes."""
   pad = _padded(idx, size)
   keys, eps = rollout.episode_keys(seed, pad), jnp.asarray(pad, jnp.int32)
-  worlds, plans = jax.eval_shape(prelude, keys, eps, spec.scenario_config)
+  pre = (keys, eps, spec.scenario_config)
+  shapes = program_cache.output_shapes(pre, _recipe("prelude", spec))   # a warm start traces nothing
+  worlds, plans = shapes if shapes is not None else jax.eval_shape(prelude, *pre)
   shaped = (spec.params, keys, spec.scenario_config, spec.env_config, worlds, eps, plans)
-  p = pool.submit(envs.compiled, prelude, keys, eps, spec.scenario_config)
-  r = pool.submit(envs.compiled, run, *shaped)
-  c = pool.submit(envs.compiled, fns[1], worlds, spec.scenario_config) if fns is not None else None
+  p = pool.submit(envs.compiled, prelude, *pre, recipe=_recipe("prelude", spec))
+  r = pool.submit(envs.compiled, run, *shaped, recipe=_recipe("runner", spec))
+  c = (pool.submit(envs.compiled, fns[1], worlds, spec.scenario_config, recipe=_recipe("solver", spec))
+       if fns is not None else None)
   return p, r, c
+
+
+def _recipe(kind: str, spec: config_lib.RunSpec):
+  """program_cache's recipe of one of the run's programs, where programs are kept."""
+  return program_cache.evaluation_recipe(kind, spec) if program_cache.directory() else None
 
 
 # Half the host's cores, at most 8: a leaderboard prepares this many entries ahead, and their
@@ -314,7 +340,8 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     pad = _padded(idx, size)
     keys = envs.shard_worlds(rollout.episode_keys(seed, pad))
     eps = envs.shard_worlds(jnp.asarray(pad, jnp.int32))
-    make = envs.compiled(prelude, keys, eps, spec.scenario_config) if beside else prelude
+    make = envs.compiled(prelude, keys, eps, spec.scenario_config, recipe=_recipe("prelude", spec)) \
+        if beside else prelude
     t = time.perf_counter()
     worlds, plans = jax.block_until_ready(make(keys, eps, spec.scenario_config))
     phases["prelude_s"] += time.perf_counter() - t
@@ -334,8 +361,9 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     idx = episodes[:size]
     if not beside:
       args = inputs(idx, size)
-      return (envs.compiled(run, *args),
-              envs.compiled(fns[1], args[4], spec.scenario_config) if fns is not None else None)
+      return (envs.compiled(run, *args, recipe=_recipe("runner", spec)),
+              envs.compiled(fns[1], args[4], spec.scenario_config, recipe=_recipe("solver", spec))
+              if fns is not None else None)
     with concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="batchnav-compile") as pool:
       r, c = _submit(pool, spec, seed, idx, size, run, prelude, fns)[1:]
       inputs(idx, size)
@@ -376,6 +404,8 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     args = inputs(idx, bs)
     keys, worlds, eps = args[1], args[4], args[5]
     tr = time.perf_counter()
+    if b == 0:
+      first_rollout_at = process_age_s()
     rec = jax.block_until_ready(program(*args))
     rec = distributed.gather(rec).columns()   # every process's rows, on every process
     phases["rollout_s"] += time.perf_counter() - tr
@@ -406,7 +436,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   phases["annotate_s"] = time.perf_counter() - ta
   wall = time.perf_counter() - t0
   timing = {"wall_s": wall, "first_batch_s": t_compile, "batch_size": bs, "num_batches": num_batches,
-            **phases}
+            **phases, "first_rollout_at_s": first_rollout_at}
   return rec, timing
 
 
@@ -437,7 +467,8 @@ def evaluate(scenario: str = "clutter", policy: str = "state_machine", robot: st
   config_lib.check_run_size(num_episodes, batch_size)
   fig = None
   if figures > 0 and not distributed.is_multiprocess():
-    fig = FigureRun(envs.env_for(spec), policies.get(spec.policy), spec.params, figures)
+    fig = FigureRun(envs.env_for(spec), policies.get(spec.policy), spec.params, figures,
+                    recipe=_recipe("trajectories", spec))
   rec, timing = run_episodes(spec, np.arange(num_episodes), seed, batch_size, progress,
                              first_worlds=None if fig is None else fig.start)
   summary = build_summary(spec, rec, seed, timing)

@@ -171,21 +171,23 @@ def make_grid_runner(env: NavEnv, policy, chunk: int = CHUNK):
   return jax.jit(grid)
 
 
-def trajectories(env: NavEnv, policy, params, keys, episodes=None, worlds=None, plans=None):
+def trajectories(env: NavEnv, policy, params, keys, episodes=None, worlds=None, plans=None, program=None):
   """Full trajectories for plotting. Returns numpy dict with pose (n, T+1, 3),
   twist (n, T+1, 2), done (n, T+1), ranges (n, T+1, R), and the worlds.
   `worlds` and `plans` (n leading), where the caller has them (the
   evaluation's prelude made them for these episodes), are used instead of
   generating them again: a program without world generation and planning,
-  the rollouts' own reset path, and a fifth less compile for an MJX one."""
+  the rollouts' own reset path, and a fifth less compile for an MJX one.
+  `program`: trajectory_program's, compiled by the caller for these
+  arguments (evaluation.FigureRun's, through the program cache)."""
   episodes = jnp.arange(len(keys), dtype=jnp.int32) if episodes is None else jnp.asarray(episodes, jnp.int32)
-  run = _trajectory_program(env, policy, worlds is not None)
+  run = program if program is not None else trajectory_program(env, policy, worlds is not None)
   traj, rec, worlds = run(params, keys, episodes, worlds, plans)
   return jax.tree.map(np.asarray, dict(traj=traj, record=rec.columns(), world=worlds))
 
 
 @functools.lru_cache(maxsize=16)
-def _trajectory_program(env: NavEnv, policy, given: bool):
+def trajectory_program(env: NavEnv, policy, given: bool):
   """The jitted trajectory recorder for (env, policy), the worlds generated
   from the keys or `given`; params are an argument, so runs of other
   parameter values reuse it."""

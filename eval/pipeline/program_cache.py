@@ -1,0 +1,249 @@
+"""Traced programs kept on disk, so that a second identical command skips
+tracing as JAX's persistent compilation cache lets it skip compiling.
+
+A warm `batchnav eval` used to spend most of its start tracing: the MJX
+rollout's Python runs again in every process before JAX can even look up
+the compiled executable in its cache (BENCHMARKS.md, "Warm starts"). Here
+each program the evaluation compiles is exported once (`jax.export`, as
+StableHLO, with its arguments and results flattened to arrays) and written
+beside the compilation cache; a later process with the same program
+deserializes it, lowers the small wrapper that calls it and compiles that,
+which the compilation cache answers. Cold and warm runs both compile the
+exported module, so their results are the same bits.
+
+A program is looked up by a key that holds everything its trace depends on:
+- the caller's recipe: what built the jitted function (the program's kind,
+  the scenario, the full scenario and env configs, the controller's name);
+- the argument tree (with the configs' static fields) and every leaf's
+  shape, dtype and weak type;
+- jax's trace settings, the platform and device kind, the versions of jax,
+  jaxlib, mujoco, mujoco-mjx and numpy, the environment's BATCHNAV_ settings;
+- a digest of batchnav's own sources and assets (mjx_env, policies, eval,
+  assets), so an edited checkout never reads a stale program.
+
+Only what batchnav can fingerprint is kept: controllers of the registry
+(and subsumption() of them), not a controller from a file or a saved PPO
+directory outside the package, and no config naming a file outside the
+package (a user's map or robot MJCF); one process on one device. Anything
+else is traced as before. A file that cannot be read or deserialized is
+traced again and replaced. `BATCHNAV_COMPILE_CACHE=off` turns this off with
+the compilation cache.
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import os
+import pickle
+import re
+
+import jax
+
+FORMAT = 1          # bump when the file layout changes
+_DIR: list[str | None] = [None]
+_PACKAGES = ("mjx_env", "policies", "eval")
+
+
+def set_dir(path: str | None) -> None:
+  """Where programs are kept (None: nowhere, every program is traced)."""
+  _DIR[0] = path
+
+
+def directory() -> str | None:
+  return _DIR[0]
+
+
+def _root() -> str:
+  import mjx_env
+  return os.path.dirname(os.path.dirname(os.path.abspath(mjx_env.__file__)))
+
+
+@functools.lru_cache(maxsize=1)
+def source_digest() -> str:
+  """sha256 over batchnav's Python sources and its assets, path and bytes."""
+  root = _root()
+  h = hashlib.sha256()
+  for top in (*_PACKAGES, "assets"):
+    base = os.path.join(root, top)
+    for d, dirs, files in os.walk(base):
+      dirs[:] = sorted(x for x in dirs if x != "__pycache__")
+      for f in sorted(files):
+        if top != "assets" and not f.endswith(".py"):
+          continue
+        p = os.path.join(d, f)
+        h.update(os.path.relpath(p, root).encode() + b"\0")
+        with open(p, "rb") as fh:
+          h.update(hashlib.sha256(fh.read()).digest())
+  return h.hexdigest()
+
+
+def cacheable_policy(name: str) -> bool:
+  """A controller whose code is batchnav's: a registered built-in, or
+  subsumption() of one, or a PPO directory inside the package's assets."""
+  import policies
+  name = name.strip()
+  if name.startswith("subsumption(") and name.endswith(")"):
+    return cacheable_policy(name[len("subsumption("):-1])
+  if name.startswith("ppo:"):
+    return _inside(name[len("ppo:"):])
+  if name not in policies.names():
+    return False
+  mod = getattr(policies.get(name).act, "__module__", "") or ""
+  return mod.split(".")[0] == "policies"
+
+
+def names_outside_files(tree) -> bool:
+  """True if a string anywhere in `tree` (a config dict) names an existing
+  file or directory outside the package: its content is not in the key."""
+  if isinstance(tree, dict):
+    return any(names_outside_files(v) for v in tree.values())
+  if isinstance(tree, (list, tuple)):
+    return any(names_outside_files(v) for v in tree)
+  if isinstance(tree, str) and tree and (os.sep in tree or "." in tree) and os.path.exists(tree):
+    return not _inside(tree)
+  return False
+
+
+def _inside(path: str) -> bool:
+  """Under one of the digested directories (source_digest)."""
+  root = os.path.realpath(_root())
+  p = os.path.realpath(path)
+  return any(p.startswith(os.path.join(root, top) + os.sep) for top in (*_PACKAGES, "assets"))
+
+
+def _versions() -> dict:
+  from importlib import metadata
+  out = {}
+  for pkg in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy"):
+    try:
+      out[pkg] = metadata.version(pkg)
+    except metadata.PackageNotFoundError:
+      out[pkg] = None
+  return out
+
+
+def key(recipe, args) -> str:
+  """The file name (hex digest) of the program `recipe` builds, traced for
+  `args` (arrays or ShapeDtypeStructs)."""
+  from jax._src import config as jax_config
+  leaves, tree = jax.tree.flatten(args)
+  avals = []
+  for x in leaves:
+    a = jax.api_util.shaped_abstractify(x)
+    avals.append((tuple(a.shape), str(a.dtype), bool(getattr(a, "weak_type", False))))
+  dev = jax.devices()[0]
+  env = sorted((k, v) for k, v in os.environ.items()
+               if k.startswith("BATCHNAV_") and k not in ("BATCHNAV_COMPILE_CACHE", "BATCHNAV_COMPILE_LOG",
+                                                          "BATCHNAV_COMPILE_AHEAD"))
+  ident = {"format": FORMAT, "recipe": recipe, "tree": str(tree), "avals": avals,
+           "trace": re.sub(r" at 0x[0-9a-f]+", "", repr(jax_config.trace_context())), "platform": dev.platform,
+           "device_kind": getattr(dev, "device_kind", ""), "versions": _versions(), "env": env,
+           "source": source_digest()}
+  return hashlib.sha256(json.dumps(ident, sort_keys=True, default=repr).encode()).hexdigest()
+
+
+class Program:
+  """A compiled exported program called with the original argument tree:
+  flattens the arguments, runs the flat executable, rebuilds the results."""
+
+  def __init__(self, compiled, out_tree):
+    self._compiled = compiled
+    self._out_tree = out_tree
+
+  def __call__(self, *args):
+    return jax.tree.unflatten(self._out_tree, self._compiled(*jax.tree.leaves(args)))
+
+  def memory_analysis(self):
+    return self._compiled.memory_analysis()
+
+
+def _flat(fn, tree, box):
+  def flat(*leaves):
+    out, box["out_tree"] = jax.tree.flatten(fn(*jax.tree.unflatten(tree, leaves)))
+    return out
+  return flat
+
+
+def _read(path):
+  try:
+    with open(path, "rb") as f:
+      blob = pickle.load(f)
+    if blob.get("format") != FORMAT:
+      return None
+    return jax.export.deserialize(bytearray(blob["exported"])), blob["out_tree"]
+  except Exception:   # noqa: BLE001 - a torn, foreign or stale file: trace again
+    return None
+
+
+def _write(path, exported, out_tree, recipe) -> None:
+  from eval.output import results
+  blob = pickle.dumps({"format": FORMAT, "recipe": recipe, "exported": bytes(exported.serialize()),
+                       "out_tree": out_tree}, protocol=pickle.HIGHEST_PROTOCOL)
+
+  def w(tmp):
+    with open(tmp, "wb") as f:
+      f.write(blob)
+  os.makedirs(os.path.dirname(path), exist_ok=True)
+  results.atomic_write(path, w)
+
+
+def _usable() -> bool:
+  return _DIR[0] is not None and jax.device_count() == 1 and jax.process_count() == 1
+
+
+def output_shapes(args, recipe):
+  """The result tree (ShapeDtypeStructs) of the kept program `recipe`
+  traced for `args`, read from its file without compiling it; None where
+  no file holds it (the caller traces, jax.eval_shape)."""
+  if recipe is None or not _usable():
+    return None
+  path = os.path.join(_DIR[0], key(recipe, args) + ".exported")
+  got = _read(path) if os.path.exists(path) else None
+  if got is None:
+    return None
+  exported, out_tree = got
+  return jax.tree.unflatten(out_tree, [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
+                                       for a in exported.out_avals])
+
+
+def compiled(fn, args, recipe):
+  """`fn` (jitted) compiled for `args`, through the exported program on disk
+  when there is one (else exported and written now). Returns a callable
+  with `fn`'s argument and result trees, or None where this program is not
+  kept (no directory set, several devices or processes, or its export
+  fails: a host callback), for the caller to compile `fn` itself."""
+  if not _usable():
+    return None
+  d = _DIR[0]
+  leaves, tree = jax.tree.flatten(args)
+  path = os.path.join(d, key(recipe, args) + ".exported")
+  got = _read(path) if os.path.exists(path) else None
+  if got is None:
+    box = {}
+    try:
+      exported = jax.export.export(jax.jit(_flat(fn, tree, box)))(*leaves)
+      out_tree = box["out_tree"]
+    except Exception:   # noqa: BLE001 - not exportable (host callbacks): the caller traces it
+      return None
+    try:
+      _write(path, exported, out_tree, recipe)
+    except Exception:   # noqa: BLE001 - a full or read-only disk: this run still works
+      pass
+  else:
+    exported, out_tree = got
+  return Program(jax.jit(exported.call).lower(*leaves).compile(), out_tree)
+
+
+def evaluation_recipe(kind: str, spec) -> list | None:
+  """The recipe of one of an evaluation's programs ('prelude', 'runner',
+  'solver', 'trajectories': the figures' episodes), or None where the run holds something batchnav cannot
+  fingerprint (a controller or a file of the user's)."""
+  from mjx_env import struct
+  configs = {"scenario": struct.to_dict(spec.scenario_config), "env": struct.to_dict(spec.env_config)}
+  if names_outside_files(configs):
+    return None
+  with_policy = kind in ("runner", "trajectories")
+  if with_policy and not cacheable_policy(spec.policy):
+    return None
+  return [kind, spec.scenario, configs, spec.policy if with_policy else None]
