@@ -10,6 +10,7 @@ compiles.
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 
@@ -196,6 +197,15 @@ def _cmd_train(a) -> int:
   return train_ppo.cmd_train(a)
 
 
+def _import_quietly(name: str) -> None:
+  """importlib.import_module(name) ahead of its use, in a background thread;
+  an error is left for the import where it is used to raise."""
+  try:
+    importlib.import_module(name)
+  except Exception:   # noqa: BLE001
+    pass
+
+
 def _cmd_eval(a) -> int:
   from eval.output import results
   from eval.pipeline import evaluation
@@ -213,6 +223,10 @@ def _cmd_eval(a) -> int:
   if not a.quiet and lead:
     print(f"batchnav eval: {spec.policy} on {spec.scenario} ({spec.robot}), "
           f"{a.num_episodes} episodes, seed {a.seed}", file=sys.stderr)
+  if lead:   # matplotlib's import (about 0.6 s) while the rollout runs, not after it
+    import threading
+    threading.Thread(target=_import_quietly, args=("eval.output.result_plots",),
+                     name="batchnav-import-plots", daemon=True).start()
   r = evaluation.evaluate(spec=spec, num_episodes=a.num_episodes, seed=a.seed,
                           batch_size=a.batch_size, progress=_progress(a),
                           figures=0 if a.no_plots or not lead else evaluation.FIGURE_EPISODES)
@@ -385,14 +399,18 @@ COMMANDS = {"eval": _cmd_eval, "sweep": _cmd_sweep, "compare": _cmd_compare, "be
             "tune": _cmd_tune}
 
 
+_OFF = ("0", "off", "none", "false")
+
+
 def compile_cache_dir() -> str | None:
   """Where compiled programs persist between runs, so a second identical
   command does not compile again: $BATCHNAV_COMPILE_CACHE (off: none), else
   JAX's own $JAX_COMPILATION_CACHE_DIR, else ~/.cache/batchnav/jax (under
-  $XDG_CACHE_HOME when set)."""
+  $XDG_CACHE_HOME when set). The traced programs (eval/pipeline/program_cache.py)
+  are kept in its `programs/`, unless $BATCHNAV_PROGRAM_CACHE is off."""
   d = os.environ.get("BATCHNAV_COMPILE_CACHE")
   if d is not None:
-    return None if d.strip().lower() in ("", "0", "off", "none", "false") else d
+    return None if d.strip().lower() in ("", *_OFF) else d
   if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
     return os.environ["JAX_COMPILATION_CACHE_DIR"]
   base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
@@ -413,8 +431,9 @@ def _enable_compile_cache() -> None:
     return   # a read-only home: run without the cache
   jax.config.update("jax_compilation_cache_dir", d)
   jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-  from eval.pipeline import program_cache   # the traced programs beside the compiled ones
-  program_cache.set_dir(os.path.join(d, "programs"))
+  if os.environ.get("BATCHNAV_PROGRAM_CACHE", "").strip().lower() not in _OFF:
+    from eval.pipeline import program_cache   # the traced programs beside the compiled ones
+    program_cache.set_dir(os.path.join(d, "programs"))
 
 
 def main(argv=None) -> int:

@@ -141,11 +141,17 @@ def baseline(spec: config_lib.RunSpec, episodes: int, control_steps: int, proces
                               spec.env_config.substeps, control_steps, ws, params, processes)
 
 
+def _secs(x) -> str:
+  return "n/a" if x is None else f"{x:.1f} s"
+
+
 def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=()) -> dict:
   """`batchnav eval` as a user runs it (a fresh process: import, resolve,
   compile or load from the persistent cache, every batch, annotation,
   results files), cold (an empty compilation cache) and then warm (the same
-  command again). Wall times of the whole command, and of the evaluation's
+  command again), and warm with every program traced again (the program
+  cache off, the compilation cache warm: what a warm start cost before the
+  programs were kept). Wall times of the whole command, and of the evaluation's
   phases (programs compiled or read from the cache, worlds and plans,
   rollouts, solvability columns, annotation)."""
   import shutil
@@ -157,11 +163,15 @@ def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=()) -
   env.pop("JAX_COMPILATION_CACHE_DIR", None)
   row = {"num_episodes": num_episodes, "backend": backend, "args": list(extra_args)}
   out = tempfile.mkdtemp(prefix="batchnav_e2e_")
-  for label in ("cold", "warm"):
+  # cold and warm as a user gets them; then the baseline of the same run: the programs traced
+  # in every process (BATCHNAV_PROGRAM_CACHE=off), once to fill the compilation cache with
+  # their executables (another module than the kept programs'), then warm
+  traced = dict(env, BATCHNAV_PROGRAM_CACHE="off")
+  for label, e in (("cold", env), ("warm", env), ("traced_first", traced), ("traced_warm", traced)):
     argv = [sys.executable, "-m", "eval.cli", "eval", "--num-episodes", str(num_episodes), "--no-plots",
             "--quiet", "--overwrite", "--set", f"env.backend={backend}", "--out", out, *extra_args]
     t0 = time.perf_counter()
-    subprocess.run(argv, env=env, check=True, capture_output=True)
+    subprocess.run(argv, env=e, check=True, capture_output=True)
     row[f"{label}_wall_s"] = time.perf_counter() - t0
     s = results.read_json(os.path.join(out, "summary.json"))
     row[f"{label}_eval_s"] = s["timing"]["wall_s"]
@@ -246,7 +256,8 @@ def run(workload: str, backends, batch_sizes, lidar_batches, baseline_episodes: 
       if out:
         _write(out, report)
       log(f"end to end, {be}, {e2e_episodes} episodes: cold {row['cold_wall_s']:.1f} s, warm "
-          f"{row['warm_wall_s']:.1f} s ({row['warm_control_steps_per_s']:,.0f} control steps/s warm)")
+          f"{row['warm_wall_s']:.1f} s ({row['warm_control_steps_per_s']:,.0f} control steps/s warm), "
+          f"warm with the programs traced {row['traced_warm_wall_s']:.1f} s")
   if baseline_episodes > 0:
     runs, eps = [], baseline_episodes
     for _ in range(max(1, baseline_runs)):
@@ -303,7 +314,10 @@ def format_table(rep: dict) -> str:
   for r in rep.get("end_to_end", []):
     lines.append(f"batchnav eval --num-episodes {r['num_episodes']} ({r['backend']}, batch {r['batch_size']}): "
                  f"cold {r['cold_wall_s']:.1f} s, warm {r['warm_wall_s']:.1f} s wall; warm "
-                 f"{r['warm_control_steps_per_s']:,.0f} control steps/s end to end")
+                 f"{r['warm_control_steps_per_s']:,.0f} control steps/s end to end; first rollout "
+                 f"{_secs(r['warm_first_rollout_at_s'])} after the start (traced programs: "
+                 f"{r['traced_warm_wall_s']:.1f} s wall, first rollout at {_secs(r['traced_warm_first_rollout_at_s'])}; "
+                 f"warm / traced {r['warm_wall_s'] / r['traced_warm_wall_s']:.2f})")
   if rep["baseline"]:
     b = rep["baseline"]
     runs = b.get("runs")

@@ -7,6 +7,9 @@ summary's `valid_episodes`), and out of every mean.
 """
 from __future__ import annotations
 
+import concurrent.futures
+import os
+
 import numpy as np
 
 from eval.stats import statistics
@@ -34,6 +37,17 @@ def outcome_counts(outcome: np.ndarray) -> dict[str, int]:
   return {name: int(c) for name, c in zip(OUTCOMES, counts)}
 
 
+def _bootstraps(jobs: list, bootstrap: int) -> list[dict]:
+  """statistics.bootstrap_mean_ci of each (values, seed), in threads where
+  there are enough values for it to pay."""
+  one = lambda job: statistics.bootstrap_mean_ci(job[0], seed=job[1], num_resamples=bootstrap)   # noqa: E731
+  workers = min(len(jobs), os.cpu_count() or 1)
+  if workers < 2 or sum(len(v) for v, _ in jobs) < 4096:
+    return [one(j) for j in jobs]
+  with concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix="batchnav-bootstrap") as pool:
+    return list(pool.map(one, jobs))
+
+
 def summarize(rec: dict, seed: int, bootstrap: int = 2000) -> dict:
   outcome = np.asarray(rec["outcome"])
   n = int(outcome.size)
@@ -46,12 +60,14 @@ def summarize(rec: dict, seed: int, bootstrap: int = 2000) -> dict:
     denom = n if name == "numerical_failure" else n_valid
     outcomes[name] = {**statistics.rate_summary(k, denom), "denominator": denom}
   masks = {"valid": valid, "success": outcome == SUCCESS}
-  metrics = {}
   table = dict(MEAN_METRICS, **{k: v for k, v in OPTIONAL_MEAN_METRICS.items() if v[0] in rec})
-  for j, (name, (col, which)) in enumerate(table.items()):
-    vals = np.asarray(rec[col], np.float64)[masks[which]]
-    b = statistics.bootstrap_mean_ci(vals, seed=seed * 1000 + j, num_resamples=bootstrap)
-    metrics[name] = {"mean": b["mean"], "ci95": b["ci95"], "n": b["n"], "over": which}
+  # Each mean's bootstrap draws from its own seed, so they run side by side (numpy's draws,
+  # gathers and means release the GIL) with the same results as one after another.
+  jobs = [(np.asarray(rec[col], np.float64)[masks[which]], seed * 1000 + j) for j, (col, which) in
+          enumerate(table.values())]
+  done = _bootstraps(jobs, bootstrap)
+  metrics = {name: {"mean": b["mean"], "ci95": b["ci95"], "n": b["n"], "over": which}
+             for (name, (_, which)), b in zip(table.items(), done)}
   out = {"num_episodes": n, "valid_episodes": n_valid, "outcomes": outcomes, "metrics": metrics,
          "denominators": "numerical_failure over all episodes; other outcomes and all means over "
                          "valid (finite) episodes; time_to_goal_s over successes"}
