@@ -1,9 +1,9 @@
 """eval/pipeline/program_cache.py: a program kept on disk is read, not
 traced, by a later process; what it computes is what the traced program
 computes, bit for bit; its key changes with anything the trace depends on
-and holds across processes; a torn file is traced again; programs batchnav
-cannot fingerprint (a user's controller file, a user's map, host callbacks)
-are not kept."""
+(a user's map's bytes included) and holds across processes; a torn file is
+traced again; programs batchnav cannot fingerprint (a user's controller
+file, a robot MJCF of the user's, host callbacks) are not kept."""
 import json
 import os
 import shutil
@@ -135,7 +135,16 @@ def test_only_what_batchnav_can_fingerprint_is_kept(tmp_path):
     shutil.copy(os.path.join(maps, f), tmp_path / f)
   yaml = next(f for f in os.listdir(maps) if f.endswith(".yaml"))
   spec = spec_lib.resolve("map", "state_machine", None, {"scenario.map": str(tmp_path / yaml)})
-  assert program_cache.evaluation_recipe("prelude", spec) is None   # a user's map: its bytes are not in the key
+  mine = program_cache.evaluation_recipe("prelude", spec)   # a user's map: its bytes are in the key
+  assert mine is not None and mine[-1][0][1]
+  pgm = next(f for f in os.listdir(maps) if f.endswith(".pgm"))
+  img = bytearray((tmp_path / pgm).read_bytes())
+  img[-1] ^= 0xFF                                           # the same path, another map
+  (tmp_path / pgm).write_bytes(bytes(img))
+  assert program_cache.evaluation_recipe("prelude", spec) != mine
+  shutil.copy(os.path.join(ROOT, "assets", "turtlebot3_burger.xml"), tmp_path / "robot.xml")
+  spec = spec_lib.resolve("clutter", "state_machine", None, {"env.robot_asset": str(tmp_path / "robot.xml")})
+  assert program_cache.evaluation_recipe("prelude", spec) is None   # an MJCF may include other files
 
 
 def _eval(out, cache):

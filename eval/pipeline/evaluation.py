@@ -180,7 +180,7 @@ class FigureRun:
 
   def __init__(self, env, policy, params, num: int, recipe=None):
     self.env, self.policy, self.params, self.num = env, policy, params, num
-    self.recipe = recipe   # program_cache's, where the figure program is kept (_recipe)
+    self.recipe = recipe   # program_cache's, where the figure program is kept
     self.episodes = None
     self._thread = None
     self._out = None
@@ -270,19 +270,15 @@ def _submit(pool, spec, seed, idx, size, run, prelude, fns):
   pad = _padded(idx, size)
   keys, eps = rollout.episode_keys(seed, pad), jnp.asarray(pad, jnp.int32)
   pre = (keys, eps, spec.scenario_config)
-  shapes = program_cache.output_shapes(pre, _recipe("prelude", spec))   # a warm start traces nothing
+  shapes = program_cache.output_shapes(pre, program_cache.recipe("prelude", spec))   # a warm start traces nothing
   worlds, plans = shapes if shapes is not None else jax.eval_shape(prelude, *pre)
   shaped = (spec.params, keys, spec.scenario_config, spec.env_config, worlds, eps, plans)
-  p = pool.submit(envs.compiled, prelude, *pre, recipe=_recipe("prelude", spec))
-  r = pool.submit(envs.compiled, run, *shaped, recipe=_recipe("runner", spec))
-  c = (pool.submit(envs.compiled, fns[1], worlds, spec.scenario_config, recipe=_recipe("solver", spec))
-       if fns is not None else None)
+  p = pool.submit(envs.compiled, prelude, *pre, recipe=program_cache.recipe("prelude", spec))
+  r = pool.submit(envs.compiled, run, *shaped, recipe=program_cache.recipe("runner", spec))
+  c = (pool.submit(envs.compiled, fns[1], worlds, spec.scenario_config,
+                   recipe=program_cache.recipe("solver", spec)) if fns is not None else None)
   return p, r, c
 
-
-def _recipe(kind: str, spec: config_lib.RunSpec):
-  """program_cache's recipe of one of the run's programs, where programs are kept."""
-  return program_cache.evaluation_recipe(kind, spec) if program_cache.directory() else None
 
 
 # Half the host's cores, at most 8: a leaderboard prepares this many entries ahead, and their
@@ -340,8 +336,8 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     pad = _padded(idx, size)
     keys = envs.shard_worlds(rollout.episode_keys(seed, pad))
     eps = envs.shard_worlds(jnp.asarray(pad, jnp.int32))
-    make = envs.compiled(prelude, keys, eps, spec.scenario_config, recipe=_recipe("prelude", spec)) \
-        if beside else prelude
+    make = (envs.compiled(prelude, keys, eps, spec.scenario_config, recipe=program_cache.recipe("prelude", spec))
+            if beside else prelude)
     t = time.perf_counter()
     worlds, plans = jax.block_until_ready(make(keys, eps, spec.scenario_config))
     phases["prelude_s"] += time.perf_counter() - t
@@ -361,8 +357,8 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     idx = episodes[:size]
     if not beside:
       args = inputs(idx, size)
-      return (envs.compiled(run, *args, recipe=_recipe("runner", spec)),
-              envs.compiled(fns[1], args[4], spec.scenario_config, recipe=_recipe("solver", spec))
+      return (envs.compiled(run, *args, recipe=program_cache.recipe("runner", spec)),
+              envs.compiled(fns[1], args[4], spec.scenario_config, recipe=program_cache.recipe("solver", spec))
               if fns is not None else None)
     with concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="batchnav-compile") as pool:
       r, c = _submit(pool, spec, seed, idx, size, run, prelude, fns)[1:]
@@ -468,7 +464,7 @@ def evaluate(scenario: str = "clutter", policy: str = "state_machine", robot: st
   fig = None
   if figures > 0 and not distributed.is_multiprocess():
     fig = FigureRun(envs.env_for(spec), policies.get(spec.policy), spec.params, figures,
-                    recipe=_recipe("trajectories", spec))
+                    recipe=program_cache.recipe("trajectories", spec))
   rec, timing = run_episodes(spec, np.arange(num_episodes), seed, batch_size, progress,
                              first_worlds=None if fig is None else fig.start)
   summary = build_summary(spec, rec, seed, timing)

@@ -23,8 +23,10 @@ A program is looked up by a key that holds everything its trace depends on:
 
 Only what batchnav can fingerprint is kept: controllers of the registry
 (and subsumption() of them), not a controller from a file or a saved PPO
-directory outside the package, and no config naming a file outside the
-package (a user's map or robot MJCF); one process on one device. Anything
+directory outside the package (its imports are not ours to follow); a
+config may name a ROS map of the user's (its YAML and image bytes join the
+key) but no other file outside the package (a robot MJCF may include
+others); one process on one device. Anything
 else is traced as before. A file that cannot be read or deserialized is
 traced again and replaced. `BATCHNAV_COMPILE_CACHE=off` turns this off with
 the compilation cache.
@@ -93,16 +95,29 @@ def cacheable_policy(name: str) -> bool:
   return mod.split(".")[0] == "policies"
 
 
-def names_outside_files(tree) -> bool:
-  """True if a string anywhere in `tree` (a config dict) names an existing
-  file or directory outside the package: its content is not in the key."""
+def outside_files(tree) -> list[str]:
+  """Every string in `tree` (a config dict) that names an existing file or
+  directory outside the package: their content is not in the source digest."""
   if isinstance(tree, dict):
-    return any(names_outside_files(v) for v in tree.values())
+    return [p for v in tree.values() for p in outside_files(v)]
   if isinstance(tree, (list, tuple)):
-    return any(names_outside_files(v) for v in tree)
+    return [p for v in tree for p in outside_files(v)]
   if isinstance(tree, str) and tree and (os.sep in tree or "." in tree) and os.path.exists(tree):
-    return not _inside(tree)
-  return False
+    return [] if _inside(tree) else [tree]
+  return []
+
+
+def _content(path: str) -> str | None:
+  """The digest of a user's file the key can hold: a ROS map (its YAML and
+  image, mjx_env.maps.digest_of); None for anything else (an MJCF may
+  include other files)."""
+  if not path.endswith((".yaml", ".yml")) or not os.path.isfile(path):
+    return None
+  from mjx_env import maps
+  try:
+    return maps.digest_of(path)
+  except Exception:   # noqa: BLE001 - not a map: not kept
+    return None
 
 
 def _inside(path: str) -> bool:
@@ -237,13 +252,31 @@ def compiled(fn, args, recipe):
 
 def evaluation_recipe(kind: str, spec) -> list | None:
   """The recipe of one of an evaluation's programs ('prelude', 'runner',
-  'solver', 'trajectories': the figures' episodes), or None where the run holds something batchnav cannot
+  'solver', 'trajectories': the figures' episodes; 'grid': a sweep's or a
+  tune's grid runner on `spec`'s base configs), or None where the run holds something batchnav cannot
   fingerprint (a controller or a file of the user's)."""
   from mjx_env import struct
   configs = {"scenario": struct.to_dict(spec.scenario_config), "env": struct.to_dict(spec.env_config)}
-  if names_outside_files(configs):
+  files = {p: _content(p) for p in outside_files(configs)}   # a user's map: its bytes go in the key
+  if None in files.values():
     return None
-  with_policy = kind in ("runner", "trajectories")
+  with_policy = kind in ("runner", "grid", "trajectories")
   if with_policy and not cacheable_policy(spec.policy):
     return None
-  return [kind, spec.scenario, configs, spec.policy if with_policy else None]
+  return [kind, spec.scenario, configs, spec.policy if with_policy else None, sorted(files.items())]
+
+
+def recipe(kind: str, spec) -> list | None:
+  """evaluation_recipe where programs are kept (a directory is set), else None."""
+  return evaluation_recipe(kind, spec) if _DIR[0] is not None else None
+
+
+def kept(fn, kind: str, spec, *args):
+  """`fn` compiled for `args` through the program cache (envs.compiled with
+  the recipe of `kind`), or `fn` itself, jitted as it is, where programs
+  are not kept: for callers that otherwise call the jitted function."""
+  r = recipe(kind, spec)
+  if r is None or not _usable():
+    return fn
+  from eval.pipeline import envs
+  return envs.compiled(fn, *args, recipe=r)

@@ -34,7 +34,7 @@ import numpy as np
 
 import policies
 from eval.output import results
-from eval.pipeline import distributed, envs, rollout
+from eval.pipeline import distributed, envs, program_cache, rollout
 from eval.pipeline import spec as config_lib
 from eval.pipeline.evaluation import annotate, batch_bucket, build_summary
 from mjx_env import struct
@@ -208,14 +208,21 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
     # the grid program compiles in a thread from the prelude's output shapes while the prelude
     # and the shortest-path columns compile and run here
     cs = [sw.cells[todo[0]]] * per_call
-    shapes = jax.eval_shape(envs.prelude(env), keys, episodes, sw.base.scenario_config)
+    pre = (keys, episodes, sw.base.scenario_config)
+    shapes = program_cache.output_shapes(pre, program_cache.recipe("prelude", sw.base))   # kept: not traced
+    shapes = shapes if shapes is not None else jax.eval_shape(envs.prelude(env), *pre)
     pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="batchnav-compile")
     program = pool.submit(envs.compiled, grid_run, _stack([c.params for c in cs]), keys,
                           _stack([c.scenario_config for c in cs]), _stack([c.env_config for c in cs]),
-                          shapes[0], episodes, shapes[1])
+                          shapes[0], episodes, shapes[1], recipe=program_cache.recipe("grid", sw.base))
   if shared and todo:
-    worlds, plans = envs.prelude(env)(keys, episodes, sw.base.scenario_config)
-    shared_extra = envs.solvability_columns(env, keys, sw.base.scenario_config, episodes, worlds)
+    # the programs the evaluation keeps, read from the program cache where they are kept
+    worlds, plans = program_cache.kept(envs.prelude(env), "prelude", sw.base, keys, episodes,
+                                       sw.base.scenario_config)(keys, episodes, sw.base.scenario_config)
+    fns = envs.solver_for(env, sw.base.scenario_config)
+    of_worlds = (program_cache.kept(fns[1], "solver", sw.base, worlds, sw.base.scenario_config)
+                 if fns is not None else None)
+    shared_extra = envs.solvability_columns(env, keys, sw.base.scenario_config, episodes, worlds, of_worlds)
     if shared_extra is not None:
       shared_extra = distributed.gather(shared_extra)
   bar = None

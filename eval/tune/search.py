@@ -522,8 +522,11 @@ def rollout_evaluator(task: Task) -> Callable:
     cands = [task.candidate(x) for x in X]
     run = [p if p is not None else base.params for p, _ in cands]
     eps_j = jnp.asarray(eps, jnp.int32)
-    worlds, plans = prelude(keys, eps_j, base.scenario_config)   # one world set for every row
-    recs = grid_run(_stack(run), keys, sc_b, env_b, worlds, eps_j, plans).columns()
+    # one world set for every row; both programs read from the program cache where it keeps them
+    worlds, plans = program_cache.kept(prelude, "prelude", base, keys, eps_j, base.scenario_config)(
+        keys, eps_j, base.scenario_config)
+    args = (_stack(run), keys, sc_b, env_b, worlds, eps_j, plans)
+    recs = program_cache.kept(grid_run, "grid", base, *args)(*args).columns()
     extra = (envs.solvability_columns(env, keys, base.scenario_config, eps, worlds)
              if solvability else None)
     if extra is not None:
