@@ -431,8 +431,9 @@ def _enable_compile_cache() -> None:
     return   # a read-only home: run without the cache
   jax.config.update("jax_compilation_cache_dir", d)
   jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-  if os.environ.get("BATCHNAV_PROGRAM_CACHE", "").strip().lower() not in _OFF:
-    from eval.pipeline import program_cache   # the traced programs beside the compiled ones
+  from eval.pipeline import program_cache   # the traced programs beside the compiled ones
+  if os.environ.get("BATCHNAV_PROGRAM_CACHE", "").strip().lower() not in _OFF and \
+     program_cache.directory() is None:   # (unless the embedding program chose a directory)
     program_cache.set_dir(os.path.join(d, "programs"))
 
 

@@ -173,3 +173,27 @@ def test_a_warm_eval_reads_every_program_and_writes_the_same_records(tmp_path):
   for col in ("outcome", "duration_s", "path_length_m", "min_clearance_m", "shortest_path_m"):
     assert cold[col] == warm[col], col
     np.testing.assert_array_equal(np.asarray(cold[col]), np.asarray(rec[col]), err_msg=col)
+
+
+def test_sweep_and_tune_keep_their_programs(kept, tmp_path):
+  """`batchnav sweep` and `batchnav tune` with programs kept: both run and
+  write their programs, and a sweep cell's records (its grid program read
+  through the exported module) are the evaluation's of that cell."""
+  from eval import cli
+  base = ["--scenario", "clutter", "--policy", "state_machine", "--set", "env.backend=planar",
+          "--set", "env.time_limit=5", "--quiet"]
+  assert cli.main(["sweep", *base, "--grid", "policy.r_safe=0.3:0.7:2", "--num-episodes", "2",
+                   "--out", str(tmp_path / "sw")]) == 0
+  n_sweep = len(list(kept.iterdir()))
+  assert n_sweep >= 2                          # the grid runner and the prelude at least
+  cells = pq.read_table(tmp_path / "sw" / "sweep.parquet").to_pydict()
+  spec = spec_lib.resolve("clutter", "state_machine", None,
+                          {"env.backend": "planar", "env.time_limit": "5", "policy.r_safe": "0.7"})
+  rec, _ = evaluation.run_episodes(spec, np.arange(2), 0, solvable=False)
+  last = [i for i, r in enumerate(cells["policy.r_safe"]) if abs(r - 0.7) < 1e-6]
+  for col in ("outcome", "duration_s", "path_length_m", "min_clearance_m"):
+    np.testing.assert_array_equal(np.asarray(cells[col])[last], np.asarray(rec[col]), err_msg=col)
+  assert cli.main(["tune", *base[:-1], "--param", "r_safe=0.3:1.0", "--generations", "2", "--population", "2",
+                   "--episodes-per-candidate", "2", "--held-out", "2", "--held-out-every", "0",
+                   "--out", str(tmp_path / "tu")]) == 0
+  assert len(list(kept.iterdir())) > n_sweep   # tune's grid program (K = 2 worlds) joins them

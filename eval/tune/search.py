@@ -64,7 +64,7 @@ import numpy as np
 
 import policies
 from eval.output import results
-from eval.pipeline import envs, evaluation, rollout
+from eval.pipeline import envs, evaluation, program_cache, rollout
 from eval.pipeline import spec as config_lib
 from eval.stats import compare
 from eval.tune import objective as objective_lib
