@@ -70,6 +70,17 @@ def compiled(fn, *args, recipe=None):
   return fut.result()
 
 
+def kept(fn, kind: str, spec: RunSpec, *args):
+  """`fn` compiled for `args` through the program cache (`compiled` with the
+  recipe of `kind`, program_cache.evaluation_recipe, on `spec`), or `fn`
+  itself, jitted as it is, where programs are not kept: for callers that
+  otherwise call the jitted function (a sweep's prelude, tune's programs)."""
+  r = program_cache.recipe(kind, spec)
+  if r is None or not program_cache.usable():
+    return fn
+  return compiled(fn, *args, recipe=r)
+
+
 @functools.lru_cache(maxsize=16)
 def _env(scenario: str, scenario_config, env_config) -> NavEnv:
   return NavEnv(scenario, scenario_config, env_config)

@@ -203,7 +203,8 @@ def _write(path, exported, out_tree, recipe) -> None:
   results.atomic_write(path, w)
 
 
-def _usable() -> bool:
+def usable() -> bool:
+  """A directory is set, and this is one process on one device."""
   return _DIR[0] is not None and jax.device_count() == 1 and jax.process_count() == 1
 
 
@@ -211,7 +212,7 @@ def output_shapes(args, recipe):
   """The result tree (ShapeDtypeStructs) of the kept program `recipe`
   traced for `args`, read from its file without compiling it; None where
   no file holds it (the caller traces, jax.eval_shape)."""
-  if recipe is None or not _usable():
+  if recipe is None or not usable():
     return None
   path = os.path.join(_DIR[0], key(recipe, args) + ".exported")
   got = _read(path) if os.path.exists(path) else None
@@ -228,7 +229,7 @@ def compiled(fn, args, recipe):
   with `fn`'s argument and result trees, or None where this program is not
   kept (no directory set, several devices or processes, or its export
   fails: a host callback), for the caller to compile `fn` itself."""
-  if not _usable():
+  if not usable():
     return None
   d = _DIR[0]
   leaves, tree = jax.tree.flatten(args)
@@ -270,13 +271,3 @@ def recipe(kind: str, spec) -> list | None:
   """evaluation_recipe where programs are kept (a directory is set), else None."""
   return evaluation_recipe(kind, spec) if _DIR[0] is not None else None
 
-
-def kept(fn, kind: str, spec, *args):
-  """`fn` compiled for `args` through the program cache (envs.compiled with
-  the recipe of `kind`), or `fn` itself, jitted as it is, where programs
-  are not kept: for callers that otherwise call the jitted function."""
-  r = recipe(kind, spec)
-  if r is None or not _usable():
-    return fn
-  from eval.pipeline import envs
-  return envs.compiled(fn, *args, recipe=r)

@@ -217,10 +217,10 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
                           shapes[0], episodes, shapes[1], recipe=program_cache.recipe("grid", sw.base))
   if shared and todo:
     # the programs the evaluation keeps, read from the program cache where they are kept
-    worlds, plans = program_cache.kept(envs.prelude(env), "prelude", sw.base, keys, episodes,
+    worlds, plans = envs.kept(envs.prelude(env), "prelude", sw.base, keys, episodes,
                                        sw.base.scenario_config)(keys, episodes, sw.base.scenario_config)
     fns = envs.solver_for(env, sw.base.scenario_config)
-    of_worlds = (program_cache.kept(fns[1], "solver", sw.base, worlds, sw.base.scenario_config)
+    of_worlds = (envs.kept(fns[1], "solver", sw.base, worlds, sw.base.scenario_config)
                  if fns is not None else None)
     shared_extra = envs.solvability_columns(env, keys, sw.base.scenario_config, episodes, worlds, of_worlds)
     if shared_extra is not None:
