@@ -316,7 +316,8 @@ def format_table(rep: dict) -> str:
                  f"cold {r['cold_wall_s']:.1f} s, warm {r['warm_wall_s']:.1f} s wall; warm "
                  f"{r['warm_control_steps_per_s']:,.0f} control steps/s end to end; first rollout "
                  f"{_secs(r['warm_first_rollout_at_s'])} after the start (traced programs: "
-                 f"{r['traced_warm_wall_s']:.1f} s wall, first rollout at {_secs(r['traced_warm_first_rollout_at_s'])}; "
+                 f"{r['traced_warm_wall_s']:.1f} s wall, first rollout at "
+                 f"{_secs(r['traced_warm_first_rollout_at_s'])}; "
                  f"warm / traced {r['warm_wall_s'] / r['traced_warm_wall_s']:.2f})")
   if rep["baseline"]:
     b = rep["baseline"]

@@ -254,8 +254,9 @@ def compiled(fn, args, recipe):
 def evaluation_recipe(kind: str, spec) -> list | None:
   """The recipe of one of an evaluation's programs ('prelude', 'runner',
   'solver', 'trajectories': the figures' episodes; 'grid': a sweep's or a
-  tune's grid runner on `spec`'s base configs), or None where the run holds something batchnav cannot
-  fingerprint (a controller or a file of the user's)."""
+  tune's grid runner on `spec`'s base configs), or None where the run holds
+  something batchnav cannot fingerprint (a controller of the user's, a file
+  of the user's other than a ROS map)."""
   from mjx_env import struct
   configs = {"scenario": struct.to_dict(spec.scenario_config), "env": struct.to_dict(spec.env_config)}
   files = {p: _content(p) for p in outside_files(configs)}   # a user's map: its bytes go in the key
