@@ -312,13 +312,13 @@ def format_table(rep: dict) -> str:
                  f"{r.get('chunk', 0)}, batch {r['batch']}: {r['rays_per_s']:.3e} rays/s, "
                  f"{r['ray_primitive_tests_per_s']:.3e} ray-primitive tests/s")
   for r in rep.get("end_to_end", []):
+    traced = (f"; first rollout {_secs(r['warm_first_rollout_at_s'])} after the start (traced programs: "
+              f"{r['traced_warm_wall_s']:.1f} s wall, first rollout at "
+              f"{_secs(r['traced_warm_first_rollout_at_s'])}; warm / traced "
+              f"{r['warm_wall_s'] / r['traced_warm_wall_s']:.2f})") if "traced_warm_wall_s" in r else ""
     lines.append(f"batchnav eval --num-episodes {r['num_episodes']} ({r['backend']}, batch {r['batch_size']}): "
                  f"cold {r['cold_wall_s']:.1f} s, warm {r['warm_wall_s']:.1f} s wall; warm "
-                 f"{r['warm_control_steps_per_s']:,.0f} control steps/s end to end; first rollout "
-                 f"{_secs(r['warm_first_rollout_at_s'])} after the start (traced programs: "
-                 f"{r['traced_warm_wall_s']:.1f} s wall, first rollout at "
-                 f"{_secs(r['traced_warm_first_rollout_at_s'])}; "
-                 f"warm / traced {r['warm_wall_s'] / r['traced_warm_wall_s']:.2f})")
+                 f"{r['warm_control_steps_per_s']:,.0f} control steps/s end to end{traced}")
   if rep["baseline"]:
     b = rep["baseline"]
     runs = b.get("runs")
