@@ -265,7 +265,10 @@ def evaluation_recipe(kind: str, spec) -> list | None:
   with_policy = kind in ("runner", "grid", "trajectories")
   if with_policy and not cacheable_policy(spec.policy):
     return None
-  return [kind, spec.scenario, configs, spec.policy if with_policy else None, sorted(files.items())]
+  policy = spec.policy if with_policy else None
+  if policy is not None and policy.startswith("ppo:"):   # the directory itself, whatever the working directory
+    policy = "ppo:" + os.path.realpath(policy[len("ppo:"):])
+  return [kind, spec.scenario, configs, policy, sorted(files.items())]
 
 
 def recipe(kind: str, spec) -> list | None:
