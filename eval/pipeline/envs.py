@@ -42,7 +42,7 @@ def compiled(fn, *args, recipe=None):
   its own (evaluation.prepare compiles in background threads). Keyed, as
   jit's cache is, also on the calling thread's jax settings (x64, the
   default device, ...): a program compiled under other settings is not
-  handed out. With a `recipe` (program_cache.evaluation_recipe: what built
+  handed out. With a `recipe` (one of program_cache.recipes: what built
   `fn`, for a key that holds across processes) the program is exported to,
   or read from, the program cache on disk (program_cache.py), so a later
   process skips tracing it."""
@@ -70,15 +70,14 @@ def compiled(fn, *args, recipe=None):
   return fut.result()
 
 
-def kept(fn, kind: str, spec: RunSpec, *args):
-  """`fn` compiled for `args` through the program cache (`compiled` with the
-  recipe of `kind`, program_cache.evaluation_recipe, on `spec`), or `fn`
-  itself, jitted as it is, where programs are not kept: for callers that
-  otherwise call the jitted function (a sweep's prelude, tune's programs)."""
-  r = program_cache.recipe(kind, spec)
-  if r is None or not program_cache.usable():
+def kept(fn, recipe, *args):
+  """`fn` compiled for `args` through the program cache (`compiled` with
+  `recipe`, one of program_cache.recipes), or `fn` itself, jitted as it is,
+  where programs are not kept: for callers that otherwise call the jitted
+  function (a sweep's prelude, tune's programs)."""
+  if recipe is None or not program_cache.usable():
     return fn
-  return compiled(fn, *args, recipe=r)
+  return compiled(fn, *args, recipe=recipe)
 
 
 @functools.lru_cache(maxsize=16)

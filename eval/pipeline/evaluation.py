@@ -256,27 +256,29 @@ def first_batch_size(n: int, batch_size: int | None = None) -> int:
 
 
 def _programs(spec: config_lib.RunSpec, solvable: bool):
+  """(env, the rollout, the prelude, the solver pair or None, the program
+  cache's recipes of them: program_cache.recipes)."""
   env = envs.env_for(spec)
   fns = envs.solver_for(env, spec.scenario_config) if solvable else None
   # worlds and plans: one prelude per env, whatever the controller
-  return env, envs.runner(env, spec.policy), envs.prelude(env), fns
+  return env, envs.runner(env, spec.policy), envs.prelude(env), fns, program_cache.recipes(spec)
 
 
-def _submit(pool, spec, seed, idx, size, run, prelude, fns):
+def _submit(pool, spec, seed, idx, size, run, prelude, fns, rc):
   """Futures of the prelude's, the rollout's and the solvability columns'
   (or None) programs for the batch of episodes `idx` padded to `size`,
-  compiled (envs.compiled) in `pool`, the latter two from the prelude's
-  output shapes."""
+  compiled (envs.compiled, with the recipes `rc`) in `pool`, the latter two
+  from the prelude's output shapes."""
   pad = _padded(idx, size)
   keys, eps = rollout.episode_keys(seed, pad), jnp.asarray(pad, jnp.int32)
   pre = (keys, eps, spec.scenario_config)
-  shapes = program_cache.output_shapes(pre, program_cache.recipe("prelude", spec))   # a warm start traces nothing
+  shapes = program_cache.output_shapes(pre, rc["prelude"])   # a warm start traces nothing
   worlds, plans = shapes if shapes is not None else jax.eval_shape(prelude, *pre)
   shaped = (spec.params, keys, spec.scenario_config, spec.env_config, worlds, eps, plans)
-  p = pool.submit(envs.compiled, prelude, *pre, recipe=program_cache.recipe("prelude", spec))
-  r = pool.submit(envs.compiled, run, *shaped, recipe=program_cache.recipe("runner", spec))
-  c = (pool.submit(envs.compiled, fns[1], worlds, spec.scenario_config,
-                   recipe=program_cache.recipe("solver", spec)) if fns is not None else None)
+  p = pool.submit(envs.compiled, prelude, *pre, recipe=rc["prelude"])
+  r = pool.submit(envs.compiled, run, *shaped, recipe=rc["runner"])
+  c = (pool.submit(envs.compiled, fns[1], worlds, spec.scenario_config, recipe=rc["solver"])
+       if fns is not None else None)
   return p, r, c
 
 
@@ -297,9 +299,9 @@ def prepare(spec: config_lib.RunSpec, num_episodes: int, seed: int, batch_size: 
   ahead: several devices or processes). Errors surface in run_episodes."""
   if not (envs.single_device() and envs.compile_beside()):
     return None
-  _, run, prelude, fns = _programs(spec, solvable)
+  _, run, prelude, fns, rc = _programs(spec, solvable)
   size = first_batch_size(num_episodes, batch_size)
-  futs = [f for f in _submit(_AHEAD, spec, seed, np.arange(min(size, num_episodes)), size, run, prelude, fns)
+  futs = [f for f in _submit(_AHEAD, spec, seed, np.arange(min(size, num_episodes)), size, run, prelude, fns, rc)
           if f is not None]
   return futs
 
@@ -318,7 +320,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   this with the same arguments: each batch is split over the global mesh,
   each process runs its share, and every process returns the records of all
   the episodes (gathered at the end of each batch)."""
-  env, run, prelude, fns = _programs(spec, solvable)
+  env, run, prelude, fns, rc = _programs(spec, solvable)
   episodes = np.asarray(episodes, np.int64)
   n = len(episodes)
   bs = first_batch_size(n, batch_size)
@@ -336,8 +338,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     pad = _padded(idx, size)
     keys = envs.shard_worlds(rollout.episode_keys(seed, pad))
     eps = envs.shard_worlds(jnp.asarray(pad, jnp.int32))
-    make = (envs.compiled(prelude, keys, eps, spec.scenario_config, recipe=program_cache.recipe("prelude", spec))
-            if beside else prelude)
+    make = envs.compiled(prelude, keys, eps, spec.scenario_config, recipe=rc["prelude"]) if beside else prelude
     t = time.perf_counter()
     worlds, plans = jax.block_until_ready(make(keys, eps, spec.scenario_config))
     phases["prelude_s"] += time.perf_counter() - t
@@ -357,11 +358,10 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     idx = episodes[:size]
     if not beside:
       args = inputs(idx, size)
-      return (envs.compiled(run, *args, recipe=program_cache.recipe("runner", spec)),
-              envs.compiled(fns[1], args[4], spec.scenario_config, recipe=program_cache.recipe("solver", spec))
-              if fns is not None else None)
+      return (envs.compiled(run, *args, recipe=rc["runner"]),
+              envs.compiled(fns[1], args[4], spec.scenario_config, recipe=rc["solver"]) if fns is not None else None)
     with concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="batchnav-compile") as pool:
-      r, c = _submit(pool, spec, seed, idx, size, run, prelude, fns)[1:]
+      r, c = _submit(pool, spec, seed, idx, size, run, prelude, fns, rc)[1:]
       inputs(idx, size)
       return r.result(), c.result() if c is not None else None
 
@@ -464,7 +464,7 @@ def evaluate(scenario: str = "clutter", policy: str = "state_machine", robot: st
   fig = None
   if figures > 0 and not distributed.is_multiprocess():
     fig = FigureRun(envs.env_for(spec), policies.get(spec.policy), spec.params, figures,
-                    recipe=program_cache.recipe("trajectories", spec))
+                    recipe=program_cache.recipes(spec)["trajectories"])
   rec, timing = run_episodes(spec, np.arange(num_episodes), seed, batch_size, progress,
                              first_worlds=None if fig is None else fig.start)
   summary = build_summary(spec, rec, seed, timing)

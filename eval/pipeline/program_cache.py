@@ -180,14 +180,25 @@ def _flat(fn, tree, box):
   return flat
 
 
+_READ: dict = {}   # path -> (Exported, out_tree) read by this process (a key's content never changes)
+
+
 def _read(path):
+  """The (Exported, out_tree) kept at `path`, or None: no file, or one torn,
+  foreign or stale (the caller traces again and replaces it). Read once per
+  process: output_shapes and compiled ask for the same file."""
+  if path in _READ:
+    return _READ[path]
+  if not os.path.exists(path):
+    return None
   try:
     with open(path, "rb") as f:
       blob = pickle.load(f)
     if blob.get("format") != FORMAT:
       return None
-    return jax.export.deserialize(bytearray(blob["exported"])), blob["out_tree"]
-  except Exception:   # noqa: BLE001 - a torn, foreign or stale file: trace again
+    got = _READ[path] = jax.export.deserialize(bytearray(blob["exported"])), blob["out_tree"]
+    return got
+  except Exception:   # noqa: BLE001
     return None
 
 
@@ -215,7 +226,7 @@ def output_shapes(args, recipe):
   if recipe is None or not usable():
     return None
   path = os.path.join(_DIR[0], key(recipe, args) + ".exported")
-  got = _read(path) if os.path.exists(path) else None
+  got = _read(path)
   if got is None:
     return None
   exported, out_tree = got
@@ -234,7 +245,7 @@ def compiled(fn, args, recipe):
   d = _DIR[0]
   leaves, tree = jax.tree.flatten(args)
   path = os.path.join(d, key(recipe, args) + ".exported")
-  got = _read(path) if os.path.exists(path) else None
+  got = _read(path)
   if got is None:
     box = {}
     try:
@@ -251,27 +262,40 @@ def compiled(fn, args, recipe):
   return Program(jax.jit(exported.call).lower(*leaves).compile(), out_tree)
 
 
-def evaluation_recipe(kind: str, spec) -> list | None:
-  """The recipe of one of an evaluation's programs ('prelude', 'runner',
-  'solver', 'trajectories': the figures' episodes; 'grid': a sweep's or a
-  tune's grid runner on `spec`'s base configs), or None where the run holds
-  something batchnav cannot fingerprint (a controller of the user's, a file
-  of the user's other than a ROS map)."""
+KINDS = ("prelude", "solver", "runner", "grid", "trajectories")
+_WITH_POLICY = ("runner", "grid", "trajectories")
+
+
+def evaluation_recipes(spec) -> dict[str, list | None]:
+  """The recipe of each of a run's programs, by kind: 'prelude', 'solver'
+  (the shortest paths), 'runner', 'grid' (a sweep's or a tune's grid runner
+  on `spec`'s base configs), 'trajectories' (the figures' episodes); None
+  where the run holds something batchnav cannot fingerprint (a controller
+  of the user's, a file of the user's other than a ROS map). Computed once
+  per run: a user's map is read for its digest here."""
   from mjx_env import struct
   configs = {"scenario": struct.to_dict(spec.scenario_config), "env": struct.to_dict(spec.env_config)}
   files = {p: _content(p) for p in outside_files(configs)}   # a user's map: its bytes go in the key
   if None in files.values():
-    return None
-  with_policy = kind in ("runner", "grid", "trajectories")
-  if with_policy and not cacheable_policy(spec.policy):
-    return None
-  policy = spec.policy if with_policy else None
+    return dict.fromkeys(KINDS)
+  policy = spec.policy if cacheable_policy(spec.policy) else None
   if policy is not None and policy.startswith("ppo:"):   # the directory itself, whatever the working directory
     policy = "ppo:" + os.path.realpath(policy[len("ppo:"):])
-  return [kind, spec.scenario, configs, policy, sorted(files.items())]
+  found = sorted(files.items())
+
+  def one(kind):
+    if kind not in _WITH_POLICY:
+      return [kind, spec.scenario, configs, None, found]
+    return None if policy is None else [kind, spec.scenario, configs, policy, found]
+  return {k: one(k) for k in KINDS}
 
 
-def recipe(kind: str, spec) -> list | None:
-  """evaluation_recipe where programs are kept (a directory is set), else None."""
-  return evaluation_recipe(kind, spec) if _DIR[0] is not None else None
+def evaluation_recipe(kind: str, spec) -> list | None:
+  """evaluation_recipes(spec)[kind]."""
+  return evaluation_recipes(spec)[kind]
 
+
+def recipes(spec) -> dict[str, list | None]:
+  """evaluation_recipes where programs are kept (a directory is set), else
+  None for every kind."""
+  return evaluation_recipes(spec) if _DIR[0] is not None else dict.fromkeys(KINDS)

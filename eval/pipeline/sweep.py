@@ -201,6 +201,7 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
   # No scenario axis: every cell has the same worlds, so they and their plans are built once
   # (envs.prelude, the program evaluations share) and the grid program does not compile them.
   shared = _same_scenario(sw)
+  rc = program_cache.recipes(sw.base)
   worlds = plans = shared_extra = None
   program = grid_run
   pool = None
@@ -209,19 +210,18 @@ def run(sw: Sweep, num_episodes: int, seed: int, out: str, max_worlds: int | Non
     # and the shortest-path columns compile and run here
     cs = [sw.cells[todo[0]]] * per_call
     pre = (keys, episodes, sw.base.scenario_config)
-    shapes = program_cache.output_shapes(pre, program_cache.recipe("prelude", sw.base))   # kept: not traced
+    shapes = program_cache.output_shapes(pre, rc["prelude"])   # kept: not traced
     shapes = shapes if shapes is not None else jax.eval_shape(envs.prelude(env), *pre)
     pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="batchnav-compile")
     program = pool.submit(envs.compiled, grid_run, _stack([c.params for c in cs]), keys,
                           _stack([c.scenario_config for c in cs]), _stack([c.env_config for c in cs]),
-                          shapes[0], episodes, shapes[1], recipe=program_cache.recipe("grid", sw.base))
+                          shapes[0], episodes, shapes[1], recipe=rc["grid"])
   if shared and todo:
     # the programs the evaluation keeps, read from the program cache where they are kept
-    worlds, plans = envs.kept(envs.prelude(env), "prelude", sw.base, keys, episodes,
-                                       sw.base.scenario_config)(keys, episodes, sw.base.scenario_config)
+    pre = (keys, episodes, sw.base.scenario_config)
+    worlds, plans = envs.kept(envs.prelude(env), rc["prelude"], *pre)(*pre)
     fns = envs.solver_for(env, sw.base.scenario_config)
-    of_worlds = (envs.kept(fns[1], "solver", sw.base, worlds, sw.base.scenario_config)
-                 if fns is not None else None)
+    of_worlds = envs.kept(fns[1], rc["solver"], worlds, sw.base.scenario_config) if fns is not None else None
     shared_extra = envs.solvability_columns(env, keys, sw.base.scenario_config, episodes, worlds, of_worlds)
     if shared_extra is not None:
       shared_extra = distributed.gather(shared_extra)

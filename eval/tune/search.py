@@ -64,7 +64,7 @@ import numpy as np
 
 import policies
 from eval.output import results
-from eval.pipeline import envs, evaluation, rollout
+from eval.pipeline import envs, evaluation, program_cache, rollout
 from eval.pipeline import spec as config_lib
 from eval.stats import compare
 from eval.tune import objective as objective_lib
@@ -510,6 +510,7 @@ def rollout_evaluator(task: Task) -> Callable:
   env = envs.env_for(base)
   grid_run = envs.grid_runner(env, base.policy)
   prelude = envs.prelude(env)
+  rc = program_cache.recipes(base)   # once: a user's map is read for its digest
   n = task.population + 1
   sc_b = _stack([base.scenario_config] * n)
   env_b = _stack([base.env_config] * n)
@@ -523,10 +524,10 @@ def rollout_evaluator(task: Task) -> Callable:
     run = [p if p is not None else base.params for p, _ in cands]
     eps_j = jnp.asarray(eps, jnp.int32)
     # one world set for every row; both programs read from the program cache where it keeps them
-    worlds, plans = envs.kept(prelude, "prelude", base, keys, eps_j, base.scenario_config)(
-        keys, eps_j, base.scenario_config)
+    pre = (keys, eps_j, base.scenario_config)
+    worlds, plans = envs.kept(prelude, rc["prelude"], *pre)(*pre)
     args = (_stack(run), keys, sc_b, env_b, worlds, eps_j, plans)
-    recs = envs.kept(grid_run, "grid", base, *args)(*args).columns()
+    recs = envs.kept(grid_run, rc["grid"], *args)(*args).columns()
     extra = (envs.solvability_columns(env, keys, base.scenario_config, eps, worlds)
              if solvability else None)
     if extra is not None:
