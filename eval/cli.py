@@ -14,7 +14,11 @@ import importlib
 import os
 import sys
 
-from mjx_env.struct import ConfigError
+if __name__ == "__main__":   # `python -m eval.cli`: the process of the `batchnav` script (eval/launch.py)
+  from eval import launch as _launch
+  _launch.start(sys.argv[1:])   # the device starts while the imports below run
+
+from mjx_env.struct import ConfigError  # noqa: E402
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130      # 128 + SIGINT, as a shell reports a Ctrl-C
@@ -197,13 +201,14 @@ def _cmd_train(a) -> int:
   return train_ppo.cmd_train(a)
 
 
-def _import_quietly(name: str) -> None:
-  """importlib.import_module(name) ahead of its use, in a background thread;
-  an error is left for the import where it is used to raise."""
-  try:
-    importlib.import_module(name)
-  except Exception:   # noqa: BLE001
-    pass
+def _import_quietly(*names: str) -> None:
+  """importlib.import_module of each name ahead of its use, in a background
+  thread; an error is left for the import where it is used to raise."""
+  for name in names:
+    try:
+      importlib.import_module(name)
+    except Exception:   # noqa: BLE001
+      pass
 
 
 def _cmd_eval(a) -> int:
@@ -223,30 +228,33 @@ def _cmd_eval(a) -> int:
   if not a.quiet and lead:
     print(f"batchnav eval: {spec.policy} on {spec.scenario} ({spec.robot}), "
           f"{a.num_episodes} episodes, seed {a.seed}", file=sys.stderr)
-  if lead:   # matplotlib's import (about 0.6 s) while the rollout runs, not after it
+  if lead:   # matplotlib and pyarrow (0.6 s and 0.2 s on 2 CPU cores) import while the rollout runs
     import threading
-    threading.Thread(target=_import_quietly, args=("eval.output.result_plots",),
+    threading.Thread(target=_import_quietly, args=("eval.output.result_plots", "pyarrow.parquet"),
                      name="batchnav-import-plots", daemon=True).start()
   r = evaluation.evaluate(spec=spec, num_episodes=a.num_episodes, seed=a.seed,
                           batch_size=a.batch_size, progress=_progress(a),
                           figures=0 if a.no_plots or not lead else evaluation.FIGURE_EPISODES)
   if not lead:
     return 0
-  r.save(out, overwrite=a.overwrite)
-  for w in r.summary["warnings"]:
-    print(f"batchnav: warning: {w}", file=sys.stderr)
+  from eval.output import result_plots as plotting
+  import concurrent.futures
+  with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="batchnav-write") as pool:
+    saved = pool.submit(r.save, out, overwrite=a.overwrite)   # written while the table prints and the figures draw
+    for w in r.summary["warnings"]:
+      print(f"batchnav: warning: {w}", file=sys.stderr)
+    t = r.summary["timing"]
+    print(f"{spec.policy} on {spec.scenario} ({spec.robot}), N = {a.num_episodes}, seed {a.seed}")
+    print(metrics.format_table(r.summary))
+    print(f"\n{a.num_episodes} episodes in {t['wall_s']:.1f} s (first batch incl. compile "
+          f"{t['first_batch_s']:.1f} s): {t['episodes_per_s']:.2f} episodes/s, "
+          f"{t['control_steps_per_s']:.0f} control steps/s on {r.summary['versions']['device']}")
+    paths = plotting.plot_results(out, r.summary, r.episodes, trajectories=not a.no_plots,
+                                  figures=r.figures)
+    saved.result()
   if a.save_trajectories:
     from eval.output import trajectories
     print(f"wrote {trajectories.save(out, r)}", file=sys.stderr)
-  t = r.summary["timing"]
-  print(f"{spec.policy} on {spec.scenario} ({spec.robot}), N = {a.num_episodes}, seed {a.seed}")
-  print(metrics.format_table(r.summary))
-  print(f"\n{a.num_episodes} episodes in {t['wall_s']:.1f} s (first batch incl. compile "
-        f"{t['first_batch_s']:.1f} s): {t['episodes_per_s']:.2f} episodes/s, "
-        f"{t['control_steps_per_s']:.0f} control steps/s on {r.summary['versions']['device']}")
-  from eval.output import result_plots as plotting
-  paths = plotting.plot_results(out, r.summary, r.episodes, trajectories=not a.no_plots,
-                                figures=r.figures)
   print(f"results: {out}/summary.json, {out}/episodes.parquet" +
         "".join(f", {os.path.relpath(p, out)}" for p in paths))
   return 0
@@ -399,44 +407,6 @@ COMMANDS = {"eval": _cmd_eval, "sweep": _cmd_sweep, "compare": _cmd_compare, "be
             "tune": _cmd_tune}
 
 
-_OFF = ("0", "off", "none", "false")
-
-
-def compile_cache_dir() -> str | None:
-  """Where compiled programs persist between runs, so a second identical
-  command does not compile again: $BATCHNAV_COMPILE_CACHE (off: none), else
-  JAX's own $JAX_COMPILATION_CACHE_DIR, else ~/.cache/batchnav/jax (under
-  $XDG_CACHE_HOME when set). The traced programs (eval/pipeline/program_cache.py)
-  are kept in its `programs/`, unless $BATCHNAV_PROGRAM_CACHE is off."""
-  d = os.environ.get("BATCHNAV_COMPILE_CACHE")
-  if d is not None:
-    return None if d.strip().lower() in ("", *_OFF) else d
-  if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
-    return os.environ["JAX_COMPILATION_CACHE_DIR"]
-  base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-  return os.path.join(base, "batchnav", "jax")
-
-
-def _enable_compile_cache() -> None:
-  d = compile_cache_dir()
-  if d is None:
-    return
-  import jax
-  if jax.config.jax_compilation_cache_dir not in (None, "", d) and \
-     not os.environ.get("BATCHNAV_COMPILE_CACHE"):
-    return   # the embedding program chose one already
-  try:
-    os.makedirs(d, exist_ok=True)
-  except OSError:
-    return   # a read-only home: run without the cache
-  jax.config.update("jax_compilation_cache_dir", d)
-  jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-  from eval.pipeline import program_cache   # the traced programs beside the compiled ones
-  if os.environ.get("BATCHNAV_PROGRAM_CACHE", "").strip().lower() not in _OFF and \
-     program_cache.directory() is None:   # (unless the embedding program chose a directory)
-    program_cache.set_dir(os.path.join(d, "programs"))
-
-
 def main(argv=None) -> int:
   try:
     a = _parser().parse_args(argv)
@@ -445,7 +415,8 @@ def main(argv=None) -> int:
   multi = False
   try:
     if a.cmd not in ("compare", "report", "keys"):
-      _enable_compile_cache()
+      from eval import launch
+      launch.enable_compile_cache()
     if hasattr(a, "coordinator"):   # eval, sweep, leaderboard: before anything touches JAX
       from eval.pipeline import distributed
       distributed.initialize(distributed.setup_from_args(a))
@@ -468,4 +439,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-  raise SystemExit(main())
+  _launch.finish(main())

@@ -165,8 +165,10 @@ class EvalResult:
     cols = {**self.episodes, "policy": np.full(n, self.spec.policy), "scenario": np.full(n, self.spec.scenario)}
     ident = {**self.identity(), "config_sha256": config_hash(self.spec), "versions": self.summary["versions"]}
     ep, su = os.path.join(out, "episodes.parquet"), os.path.join(out, "summary.json")
-    results.write_parquet(ep, cols, metadata=ident)
-    results.write_json(su, self.summary)
+    with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="batchnav-write") as pool:
+      js = pool.submit(results.write_json, su, self.summary)   # the two files' disk flushes at once
+      results.write_parquet(ep, cols, metadata=ident)
+      js.result()
     return ep, su
 
 

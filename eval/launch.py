@@ -1,0 +1,149 @@
+"""The `batchnav` process around eval.cli.main: how it starts and how it ends.
+
+A warm `batchnav eval` of 10,000 episodes on one GPU is mostly fixed cost
+(BENCHMARKS.md, "Warm starts"): importing batchnav, starting the device,
+loading the programs, and after the results are written, tearing the
+process down. Three of those are this module's:
+
+- The device starts while batchnav imports. JAX's backend initialization
+  (the CUDA context, the device's allocator) runs in native code that
+  releases Python's lock, so it can proceed in a background thread while
+  the main thread imports MuJoCo, MJX, brax and batchnav. Only where one
+  process runs alone: jax.distributed.initialize must come before any
+  backend, so a command with a multi-process flag or setting starts as
+  before.
+- JAX does not reserve 75% of the accelerator's memory up front
+  (XLA_PYTHON_CLIENT_PREALLOCATE=false unless the environment says
+  otherwise): its allocator then grows to what the programs use (the
+  default batch takes at most half the device, evaluation.MEMORY_FRACTION),
+  and the reservation, which took seconds of the start on a 141 GB card, is
+  gone.
+- The process ends as soon as main has returned and its output is
+  flushed (os._exit): every results file is closed by then (written
+  atomically), the persistent caches are written as their programs
+  compile, and what is skipped is the teardown of XLA's runtime and of the
+  interpreter's objects. One process only: a multi-process run shuts
+  jax.distributed down with its peers as before.
+
+`python -m eval.cli` and the console script `batchnav` both come here;
+`eval.cli.main(argv)`, called in-process (tests, scripts), does none of it.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import threading
+
+# Commands that always run programs on the device: worth starting it early.
+DEVICE_COMMANDS = ("eval", "sweep", "bench", "tune", "leaderboard", "train", "arm")
+# eval/pipeline/distributed.py's flags and environment settings (FLAGS, ENV) that ask for
+# several processes (tests/test_launch.py holds the two lists equal).
+DISTRIBUTED_FLAGS = ("--coordinator", "--num-processes", "--process-id", "--distributed")
+DISTRIBUTED_ENV = ("BATCHNAV_COORDINATOR", "BATCHNAV_NUM_PROCESSES", "BATCHNAV_PROCESS_ID",
+                   "BATCHNAV_DISTRIBUTED")
+
+
+def one_process(argv, environ=None) -> bool:
+  """Whether `argv` (the arguments after `batchnav`) runs as one process:
+  no multi-process flag given and none of its settings in the environment."""
+  environ = os.environ if environ is None else environ
+  flags = {a.split("=", 1)[0] for a in argv}
+  return not flags & set(DISTRIBUTED_FLAGS) and not any(environ.get(k, "").strip() for k in DISTRIBUTED_ENV)
+
+
+def starts_device_early(argv, environ=None) -> bool:
+  """Whether `start(argv)` starts the device beside the imports."""
+  return bool(argv) and argv[0] in DEVICE_COMMANDS and one_process(argv, environ)
+
+
+_OFF = ("0", "off", "none", "false")
+
+
+def compile_cache_dir() -> str | None:
+  """Where compiled programs persist between runs, so a second identical
+  command does not compile again: $BATCHNAV_COMPILE_CACHE (off: none), else
+  JAX's own $JAX_COMPILATION_CACHE_DIR, else ~/.cache/batchnav/jax (under
+  $XDG_CACHE_HOME when set). The traced programs (eval/pipeline/program_cache.py)
+  are kept in its `programs/`, unless $BATCHNAV_PROGRAM_CACHE is off."""
+  d = os.environ.get("BATCHNAV_COMPILE_CACHE")
+  if d is not None:
+    return None if d.strip().lower() in ("", *_OFF) else d
+  if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+    return os.environ["JAX_COMPILATION_CACHE_DIR"]
+  base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+  return os.path.join(base, "batchnav", "jax")
+
+
+def enable_compile_cache() -> None:
+  """JAX's persistent compilation cache in compile_cache_dir() and the
+  program cache in its programs/ (each unless the embedding program chose
+  a directory already, or a setting turns it off). Before the process's
+  first compile: JAX decides once per process whether it uses the cache."""
+  d = compile_cache_dir()
+  if d is None:
+    return
+  import jax
+  if jax.config.jax_compilation_cache_dir not in (None, "", d) and \
+     not os.environ.get("BATCHNAV_COMPILE_CACHE"):
+    return   # the embedding program chose one already
+  try:
+    os.makedirs(d, exist_ok=True)
+  except OSError:
+    return   # a read-only home: run without the cache
+  jax.config.update("jax_compilation_cache_dir", d)
+  jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+  from eval.pipeline import program_cache   # the traced programs beside the compiled ones
+  if os.environ.get("BATCHNAV_PROGRAM_CACHE", "").strip().lower() not in _OFF and \
+     program_cache.directory() is None:   # (unless the embedding program chose a directory)
+    program_cache.set_dir(os.path.join(d, "programs"))
+
+
+def _start_backend() -> None:
+  """The backend, and one small program compiled and run on it: the
+  compiler's and the device's first-use set-up (1.5 s on an H200 host,
+  BENCHMARKS.md) happens here rather than in the evaluation's first step."""
+  try:
+    import jax
+    import numpy as np
+    jax.devices()
+    jax.block_until_ready(jax.jit(lambda x: x + 1)(np.zeros(8, np.float32)))
+  except Exception:   # noqa: BLE001 - the main thread meets the same error where it asks for a device
+    pass
+
+
+def start(argv) -> threading.Thread | None:
+  """Before batchnav imports: no up-front reservation of the device's memory
+  (unless XLA_PYTHON_CLIENT_PREALLOCATE is set), and for a one-process
+  device command, the compilation cache set up (enable_compile_cache, which
+  imports JAX in this thread) and the backend started in a background
+  thread. Returns that thread (None where nothing started)."""
+  os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+  if not starts_device_early(argv):
+    return None
+  enable_compile_cache()   # (imports jax) before the other thread's compile
+  t = threading.Thread(target=_start_backend, name="batchnav-device", daemon=True)
+  t.start()
+  return t
+
+
+def finish(rc: int) -> None:
+  """Ends the process with status `rc` once its output is flushed, without
+  the runtime's teardown (one process); a multi-process run exits as usual."""
+  dist = sys.modules.get("eval.pipeline.distributed")
+  multi = dist is not None and dist.is_multiprocess()
+  for f in (sys.stdout, sys.stderr):
+    try:
+      f.flush()
+    except Exception:   # noqa: BLE001 - a closed pipe: nothing more to say
+      pass
+  if multi:
+    raise SystemExit(rc)
+  os._exit(rc)
+
+
+def entry() -> None:
+  """The `batchnav` console script."""
+  argv = sys.argv[1:]
+  start(argv)
+  from eval.cli import main
+  finish(main(argv))
