@@ -9,6 +9,12 @@ import os
 # inherit the flags.
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false --xla_cpu_use_fusion_emitters=false")
 
+# The traced programs are not kept (eval/pipeline/program_cache.py) in the suite's CLI calls: on a
+# fresh clone every one would be exported, and its exported module compiled, where the tests that call
+# the pipeline directly compile the traced program, so the two could not share a compiled executable.
+# tests/test_program_cache.py keeps them where it tests that.
+os.environ.setdefault("BATCHNAV_PROGRAM_CACHE", "off")
+
 import jax  # noqa: E402
 import pytest  # noqa: E402
 

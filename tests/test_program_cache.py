@@ -149,6 +149,7 @@ def test_only_what_batchnav_can_fingerprint_is_kept(tmp_path):
 
 def _eval(out, cache):
   env = dict(os.environ, BATCHNAV_COMPILE_CACHE=str(cache))
+  env.pop("BATCHNAV_PROGRAM_CACHE", None)   # (the suite's conftest turns it off for every other test)
   r = subprocess.run([sys.executable, "-m", "eval.cli", "eval", *SMALL, "--out", str(out)], cwd=ROOT, env=env,
                      capture_output=True, text=True, timeout=900)
   assert r.returncode == 0, r.stderr[-3000:]

@@ -16,13 +16,11 @@ control steps/s, measured side by side.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import platform
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from eval.pipeline import spec as config_lib
@@ -145,15 +143,23 @@ def _secs(x) -> str:
   return "n/a" if x is None else f"{x:.1f} s"
 
 
-def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=()) -> dict:
+def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=(), repeats: int = 3) -> dict:
   """`batchnav eval` as a user runs it (a fresh process: import, resolve,
   compile or load from the persistent cache, every batch, annotation,
   results files), cold (an empty compilation cache) and then warm (the same
-  command again), and warm with every program traced again (the program
-  cache off, the compilation cache warm: what a warm start cost before the
-  programs were kept). Wall times of the whole command, and of the evaluation's
-  phases (programs compiled or read from the cache, worlds and plans,
-  rollouts, solvability columns, annotation)."""
+  command again), and two baselines of the warm run from the same run:
+  - plain: the same command through `eval.cli.main` in a bare process, as
+    before eval/launch.py (no device started beside the imports, JAX's
+    up-front reservation of the device's memory, the interpreter's
+    teardown at exit);
+  - traced: every program traced again (the program cache off, the
+    compilation cache warm: what a warm start cost before the programs
+    were kept), once to fill the compilation cache with its executables,
+    then warm.
+  warm and plain alternate `repeats` times; their figures are the runs'
+  medians by wall (each run's wall in *_walls_s). Wall times of the whole
+  command, and of the evaluation's phases (programs compiled or read from
+  the cache, worlds and plans, rollouts, solvability columns, annotation)."""
   import shutil
   import subprocess
   import sys
@@ -163,22 +169,39 @@ def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=()) -
   env.pop("JAX_COMPILATION_CACHE_DIR", None)
   row = {"num_episodes": num_episodes, "backend": backend, "args": list(extra_args)}
   out = tempfile.mkdtemp(prefix="batchnav_e2e_")
-  # cold and warm as a user gets them; then the baseline of the same run: the programs traced
-  # in every process (BATCHNAV_PROGRAM_CACHE=off), once to fill the compilation cache with
-  # their executables (another module than the kept programs'), then warm
+  cmd = ["eval", "--num-episodes", str(num_episodes), "--no-plots", "--quiet", "--overwrite",
+         "--set", f"env.backend={backend}", "--out", out, *extra_args]
+  user = [sys.executable, "-m", "eval.cli", *cmd]
+  bare = [sys.executable, "-c", "import sys; from eval.cli import main; sys.exit(main(sys.argv[1:]))", *cmd]
+  plain_env = {k: v for k, v in env.items() if k != "XLA_PYTHON_CLIENT_PREALLOCATE"}
   traced = dict(env, BATCHNAV_PROGRAM_CACHE="off")
-  for label, e in (("cold", env), ("warm", env), ("traced_first", traced), ("traced_warm", traced)):
-    argv = [sys.executable, "-m", "eval.cli", "eval", "--num-episodes", str(num_episodes), "--no-plots",
-            "--quiet", "--overwrite", "--set", f"env.backend={backend}", "--out", out, *extra_args]
+
+  def one(argv, e) -> dict:
     t0 = time.perf_counter()
     subprocess.run(argv, env=e, check=True, capture_output=True)
-    row[f"{label}_wall_s"] = time.perf_counter() - t0
+    wall = time.perf_counter() - t0
     s = results.read_json(os.path.join(out, "summary.json"))
-    row[f"{label}_eval_s"] = s["timing"]["wall_s"]
-    row[f"{label}_control_steps_per_s"] = s["timing"]["episode_control_steps"] / row[f"{label}_wall_s"]
     row["batch_size"] = s["timing"]["batch_size"]
-    row[f"{label}_phases_s"] = {k[:-2]: s["timing"].get(k) for k in evaluation.TIMING_PHASES}
-    row[f"{label}_first_rollout_at_s"] = s["timing"].get("first_rollout_at_s")   # since the process started
+    return {"wall_s": wall, "eval_s": s["timing"]["wall_s"],
+            "control_steps_per_s": s["timing"]["episode_control_steps"] / wall,
+            "phases_s": {k[:-2]: s["timing"].get(k) for k in evaluation.TIMING_PHASES},
+            "first_rollout_at_s": s["timing"].get("first_rollout_at_s")}   # since the process started
+
+  def keep(label, runs) -> None:
+    mid = sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2]
+    row.update({f"{label}_{k}": v for k, v in mid.items()})
+    if len(runs) > 1:
+      row[f"{label}_walls_s"] = [r["wall_s"] for r in runs]
+
+  keep("cold", [one(user, env)])
+  warm, plain = [], []
+  for _ in range(max(1, repeats)):
+    warm.append(one(user, env))
+    plain.append(one(bare, plain_env))
+  keep("warm", warm)
+  keep("plain_warm", plain)
+  keep("traced_first", [one(user, traced)])
+  keep("traced_warm", [one(user, traced)])
   shutil.rmtree(out, ignore_errors=True)
   return row
 
@@ -257,7 +280,8 @@ def run(workload: str, backends, batch_sizes, lidar_batches, baseline_episodes: 
         _write(out, report)
       log(f"end to end, {be}, {e2e_episodes} episodes: cold {row['cold_wall_s']:.1f} s, warm "
           f"{row['warm_wall_s']:.1f} s ({row['warm_control_steps_per_s']:,.0f} control steps/s warm), "
-          f"warm with the programs traced {row['traced_warm_wall_s']:.1f} s")
+          f"warm with the programs traced {row['traced_warm_wall_s']:.1f} s, warm without eval/launch.py "
+          f"{row['plain_warm_wall_s']:.1f} s")
   if baseline_episodes > 0:
     runs, eps = [], baseline_episodes
     for _ in range(max(1, baseline_runs)):
@@ -316,9 +340,11 @@ def format_table(rep: dict) -> str:
               f"{r['traced_warm_wall_s']:.1f} s wall, first rollout at "
               f"{_secs(r['traced_warm_first_rollout_at_s'])}; warm / traced "
               f"{r['warm_wall_s'] / r['traced_warm_wall_s']:.2f})") if "traced_warm_wall_s" in r else ""
+    plain = (f"; without eval/launch.py's start and exit {r['plain_warm_wall_s']:.1f} s (warm / that "
+             f"{r['warm_wall_s'] / r['plain_warm_wall_s']:.2f})") if "plain_warm_wall_s" in r else ""
     lines.append(f"batchnav eval --num-episodes {r['num_episodes']} ({r['backend']}, batch {r['batch_size']}): "
                  f"cold {r['cold_wall_s']:.1f} s, warm {r['warm_wall_s']:.1f} s wall; warm "
-                 f"{r['warm_control_steps_per_s']:,.0f} control steps/s end to end{traced}")
+                 f"{r['warm_control_steps_per_s']:,.0f} control steps/s end to end{traced}{plain}")
   if rep["baseline"]:
     b = rep["baseline"]
     runs = b.get("runs")

@@ -64,7 +64,7 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
   o = lambda *p: os.path.join(out, *p)   # noqa: E731
   tune = ["--set", "env.backend=planar"]
   return {
-      "x2s": [("bench_mjx_e2e", 300, BN + [
+      "x2s": [("bench_mjx_e2e", 480, BN + [
           "bench", "--backends", "mjx", "--batch-sizes", "4096,32768", "--lidar-batches", "4096",
           "--baseline-episodes", "0", "--e2e-episodes", "10000", "--out", o("bench_mjx_e2e.json")])],
       # The BARN-class lidar row has a command of its own: on an H100 its compile outran
