@@ -14,11 +14,10 @@ import importlib
 import os
 import sys
 
-if __name__ == "__main__":   # `python -m eval.cli`: the process of the `batchnav` script (eval/launch.py)
-  from eval import launch as _launch
-  _launch.start(sys.argv[1:])   # the device starts while the imports below run
+from eval import launch
 
-from mjx_env.struct import ConfigError  # noqa: E402
+# Nothing of batchnav's beyond eval/launch.py is imported here at module level: `batchnav` (entry)
+# starts the device before the heavy imports (MuJoCo, MJX, brax), which the commands make.
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130      # 128 + SIGINT, as a shell reports a Ctrl-C
@@ -33,6 +32,11 @@ class _Parser(argparse.ArgumentParser):
 
 SEED_HELP = ("the run's random seed, 0 .. 2**32-1: episode i's world, noise and outcome come from "
              "fold_in(PRNGKey(seed), i) alone (default 0)")
+
+
+def _config_error(message: str) -> Exception:
+  from mjx_env.struct import ConfigError
+  return ConfigError(message)
 
 
 def _names():
@@ -292,16 +296,16 @@ def _cmd_plot(a) -> int:
   from eval.output import result_plots as plotting
   from eval.output import results
   if a.episodes < 1:
-    raise ConfigError(f"--episodes={a.episodes}: must be >= 1")
+    raise _config_error(f"--episodes={a.episodes}: must be >= 1")
   if not os.path.isdir(a.dir):
-    raise ConfigError(f"plot {a.dir}: no such directory")
+    raise _config_error(f"plot {a.dir}: no such directory")
   if os.path.isfile(os.path.join(a.dir, "sweep.json")):
     for p in plotting.plot_sweep(a.dir, results.read_json(os.path.join(a.dir, "sweep.json"))):
       print(f"wrote {p}")
     return 0
   path = os.path.join(a.dir, "summary.json")
   if not os.path.isfile(path):
-    raise ConfigError(f"plot {a.dir}: no summary.json there")
+    raise _config_error(f"plot {a.dir}: no summary.json there")
   summary = results.read_json(path)
   episodes = results.read_parquet(os.path.join(a.dir, "episodes.parquet"))
   for p in plotting.plot_results(a.dir, summary, episodes, trajectories=True, num=a.episodes):
@@ -318,7 +322,7 @@ def _cmd_sweep(a) -> int:
   config_lib.check_seed(a.seed)
   config_lib.check_episodes(0, a.num_episodes)
   if a.max_worlds is not None and a.max_worlds < 1:
-    raise ConfigError(f"--max-worlds={a.max_worlds}: must be >= 1")
+    raise _config_error(f"--max-worlds={a.max_worlds}: must be >= 1")
   man = sweep.manifest(sw, a.num_episodes, a.seed)
   from eval.pipeline import distributed
   distributed.coordinator_first(lambda: results.prepare_out_dir(
@@ -346,9 +350,9 @@ def _ints(text, name):
   try:
     vals = [int(v) for v in text.split(",") if v.strip()]
   except ValueError:
-    raise ConfigError(f"--{name}={text}: expected a comma list of integers") from None
+    raise _config_error(f"--{name}={text}: expected a comma list of integers") from None
   if not vals or min(vals) < 1:
-    raise ConfigError(f"--{name}={text}: expected positive integers")
+    raise _config_error(f"--{name}={text}: expected positive integers")
   return vals
 
 
@@ -359,7 +363,7 @@ def _cmd_bench(a) -> int:
   backends = [b.strip() for b in a.backends.split(",") if b.strip()]
   for b in backends:
     if b not in ("mjx", "planar"):
-      raise ConfigError(f"--backends: unknown backend {b!r}, one of mjx, planar")
+      raise _config_error(f"--backends: unknown backend {b!r}, one of mjx, planar")
   gpu = jax.default_backend() != "cpu"
   sizes = _ints(a.batch_sizes, "batch-sizes") if a.batch_sizes else (
       [1024, 4096, 16384, 32768, 65536, 131072] if gpu else [64, 256])
@@ -370,7 +374,7 @@ def _cmd_bench(a) -> int:
   extra.update(config_lib.parse_sets(a.sets))
   if a.drive == "wheeled":
     if backends != ["mjx"]:
-      raise ConfigError("--backends: the wheeled drive runs on the mjx backend only (--backends mjx)")
+      raise _config_error("--backends: the wheeled drive runs on the mjx backend only (--backends mjx)")
     extra["env.drive"] = "wheeled"
   for be in backends:      # a wrong --set fails here, in one line, before any compile
     bench.spec_for(a.workload, be, extra)
@@ -379,7 +383,7 @@ def _cmd_bench(a) -> int:
     devices = _ints(a.devices, "devices")
     have = jax.local_device_count()
     if max(devices) > have:
-      raise ConfigError(f"--devices: {max(devices)} requested, this host has {have} local device(s)")
+      raise _config_error(f"--devices: {max(devices)} requested, this host has {have} local device(s)")
   rep = bench.run(a.workload, backends, sizes, lidar, base_eps, a.baseline_steps, a.out, extra,
                   log=(lambda *x: None) if a.quiet else (lambda m: print(m, file=sys.stderr)),
                   devices=devices, lidar_chunks=[int(c) for c in a.lidar_chunks.split(",") if c.strip()],
@@ -408,6 +412,7 @@ COMMANDS = {"eval": _cmd_eval, "sweep": _cmd_sweep, "compare": _cmd_compare, "be
 
 
 def main(argv=None) -> int:
+  from mjx_env.struct import ConfigError
   try:
     a = _parser().parse_args(argv)
   except SystemExit as e:   # argparse: usage errors (exit 2), --help (exit 0)
@@ -415,8 +420,8 @@ def main(argv=None) -> int:
   multi = False
   try:
     if a.cmd not in ("compare", "report", "keys"):
-      from eval import launch
-      launch.enable_compile_cache()
+      from eval.pipeline import caches
+      caches.enable_compile_cache()
     if hasattr(a, "coordinator"):   # eval, sweep, leaderboard: before anything touches JAX
       from eval.pipeline import distributed
       distributed.initialize(distributed.setup_from_args(a))
@@ -438,5 +443,14 @@ def main(argv=None) -> int:
     raise
 
 
+def entry() -> None:
+  """The `batchnav` console script and `python -m eval.cli`: main in the
+  process eval/launch.py sets up (the device started beside the imports, a
+  prompt exit)."""
+  argv = sys.argv[1:]
+  launch.start(argv)
+  launch.finish(main(argv))
+
+
 if __name__ == "__main__":
-  _launch.finish(main())
+  entry()

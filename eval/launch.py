@@ -25,8 +25,9 @@ process down. Three of those are this module's:
   interpreter's objects. One process only: a multi-process run shuts
   jax.distributed down with its peers as before.
 
-`python -m eval.cli` and the console script `batchnav` both come here;
-`eval.cli.main(argv)`, called in-process (tests, scripts), does none of it.
+`eval.cli.entry` (the console script `batchnav`, and `python -m eval.cli`)
+calls `start`, then `eval.cli.main`, then `finish`; `eval.cli.main(argv)`,
+called in-process (tests, scripts), does none of it.
 """
 from __future__ import annotations
 
@@ -56,48 +57,6 @@ def starts_device_early(argv, environ=None) -> bool:
   return bool(argv) and argv[0] in DEVICE_COMMANDS and one_process(argv, environ)
 
 
-_OFF = ("0", "off", "none", "false")
-
-
-def compile_cache_dir() -> str | None:
-  """Where compiled programs persist between runs, so a second identical
-  command does not compile again: $BATCHNAV_COMPILE_CACHE (off: none), else
-  JAX's own $JAX_COMPILATION_CACHE_DIR, else ~/.cache/batchnav/jax (under
-  $XDG_CACHE_HOME when set). The traced programs (eval/pipeline/program_cache.py)
-  are kept in its `programs/`, unless $BATCHNAV_PROGRAM_CACHE is off."""
-  d = os.environ.get("BATCHNAV_COMPILE_CACHE")
-  if d is not None:
-    return None if d.strip().lower() in ("", *_OFF) else d
-  if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
-    return os.environ["JAX_COMPILATION_CACHE_DIR"]
-  base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-  return os.path.join(base, "batchnav", "jax")
-
-
-def enable_compile_cache() -> None:
-  """JAX's persistent compilation cache in compile_cache_dir() and the
-  program cache in its programs/ (each unless the embedding program chose
-  a directory already, or a setting turns it off). Before the process's
-  first compile: JAX decides once per process whether it uses the cache."""
-  d = compile_cache_dir()
-  if d is None:
-    return
-  import jax
-  if jax.config.jax_compilation_cache_dir not in (None, "", d) and \
-     not os.environ.get("BATCHNAV_COMPILE_CACHE"):
-    return   # the embedding program chose one already
-  try:
-    os.makedirs(d, exist_ok=True)
-  except OSError:
-    return   # a read-only home: run without the cache
-  jax.config.update("jax_compilation_cache_dir", d)
-  jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-  from eval.pipeline import program_cache   # the traced programs beside the compiled ones
-  if os.environ.get("BATCHNAV_PROGRAM_CACHE", "").strip().lower() not in _OFF and \
-     program_cache.directory() is None:   # (unless the embedding program chose a directory)
-    program_cache.set_dir(os.path.join(d, "programs"))
-
-
 def _start_backend() -> None:
   """The backend, and one small program compiled and run on it: the
   compiler's and the device's first-use set-up (1.5 s on an H200 host,
@@ -114,13 +73,14 @@ def _start_backend() -> None:
 def start(argv) -> threading.Thread | None:
   """Before batchnav imports: no up-front reservation of the device's memory
   (unless XLA_PYTHON_CLIENT_PREALLOCATE is set), and for a one-process
-  device command, the compilation cache set up (enable_compile_cache, which
+  device command, the compilation cache set up (caches.enable_compile_cache, which
   imports JAX in this thread) and the backend started in a background
   thread. Returns that thread (None where nothing started)."""
   os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
   if not starts_device_early(argv):
     return None
-  enable_compile_cache()   # (imports jax) before the other thread's compile
+  from eval.pipeline import caches
+  caches.enable_compile_cache()   # (imports jax) before the other thread's compile
   t = threading.Thread(target=_start_backend, name="batchnav-device", daemon=True)
   t.start()
   return t
@@ -139,11 +99,3 @@ def finish(rc: int) -> None:
   if multi:
     raise SystemExit(rc)
   os._exit(rc)
-
-
-def entry() -> None:
-  """The `batchnav` console script."""
-  argv = sys.argv[1:]
-  start(argv)
-  from eval.cli import main
-  finish(main(argv))
