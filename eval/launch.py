@@ -3,7 +3,7 @@
 A warm `batchnav eval` of 10,000 episodes on one GPU is mostly fixed cost
 (BENCHMARKS.md, "Warm starts"): importing batchnav, starting the device,
 loading the programs, and after the results are written, tearing the
-process down. Three of those are this module's:
+process down. Four of those are this module's:
 
 - The device starts while batchnav imports. JAX's backend initialization
   (the CUDA context, the device's allocator) runs in native code that
@@ -18,6 +18,9 @@ process down. Three of those are this module's:
   default batch takes at most half the device, evaluation.MEMORY_FRACTION),
   and the reservation, which took seconds of the start on a 141 GB card, is
   gone.
+- The programs the same command read last time (the program cache's
+  hint) are compiled ahead in that thread too, from their exported
+  modules: their executables load while batchnav imports, not after.
 - The process ends as soon as main has returned and its output is
   flushed (os._exit): every results file is closed by then (written
   atomically), the persistent caches are written as their programs
@@ -57,15 +60,24 @@ def starts_device_early(argv, environ=None) -> bool:
   return bool(argv) and argv[0] in DEVICE_COMMANDS and one_process(argv, environ)
 
 
-def _start_backend() -> None:
+_STARTED: list = []   # the argv whose device start() started (finish() writes its programs' hint)
+
+
+def _start_backend(programs) -> None:
   """The backend, and one small program compiled and run on it: the
   compiler's and the device's first-use set-up (1.5 s on an H200 host,
-  BENCHMARKS.md) happens here rather than in the evaluation's first step."""
+  BENCHMARKS.md) happens here rather than in the evaluation's first step.
+  Then `programs` (program_cache.read_hint: what this command read last
+  time) are compiled ahead (program_cache.preload): loading an MJX
+  rollout's executable took 1.8-2.6 s on an H200 host, now spent while
+  batchnav imports."""
   try:
     import jax
     import numpy as np
     jax.devices()
     jax.block_until_ready(jax.jit(lambda x: x + 1)(np.zeros(8, np.float32)))
+    from eval.pipeline import program_cache
+    program_cache.preload(programs)
   except Exception:   # noqa: BLE001 - the main thread meets the same error where it asks for a device
     pass
 
@@ -79,10 +91,14 @@ def start(argv) -> threading.Thread | None:
   os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
   if not starts_device_early(argv):
     return None
-  from eval.pipeline import caches
+  from eval.pipeline import caches, program_cache
   caches.enable_compile_cache()   # (imports jax) before the other thread's compile
-  t = threading.Thread(target=_start_backend, name="batchnav-device", daemon=True)
+  # The hint's programs are read and deserialized here: that imports jax's serialization in this
+  # thread, and the other then compiles them without importing anything batchnav's imports race.
+  programs = program_cache.read_hint(argv)
+  t = threading.Thread(target=_start_backend, args=(programs,), name="batchnav-device", daemon=True)
   t.start()
+  _STARTED[:] = [list(argv)]
   return t
 
 
@@ -91,6 +107,9 @@ def finish(rc: int) -> None:
   the runtime's teardown (one process); a multi-process run exits as usual."""
   dist = sys.modules.get("eval.pipeline.distributed")
   multi = dist is not None and dist.is_multiprocess()
+  if rc == 0 and _STARTED and not multi:   # the programs it read, for the next identical command
+    from eval.pipeline import program_cache
+    program_cache.write_hint(_STARTED[0])
   for f in (sys.stdout, sys.stderr):
     try:
       f.flush()

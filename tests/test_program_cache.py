@@ -64,6 +64,34 @@ def test_a_kept_program_is_read_not_traced(kept):
   assert program_cache.output_shapes(args, ["test", 2]) is None   # nothing kept under another recipe
 
 
+def test_a_command_s_programs_are_compiled_ahead_from_its_hint(kept, monkeypatch):
+  """What `batchnav` does for a command it ran before (eval/launch.py): the
+  programs it compiled are listed under its arguments' hint, read back
+  without a device, compiled ahead, and handed to `compiled` as they are,
+  with the same results; another command's arguments have no hint."""
+  monkeypatch.setattr(program_cache, "_USED", [])
+  monkeypatch.setattr(program_cache, "_LOADING", {})
+
+  @jax.jit
+  def f(cfg, x):
+    return {"y": x * cfg["a"] + cfg["b"][0], "n": jnp.sum(x)}
+
+  args = _args()
+  want = program_cache.compiled(f, args, ["hint", 1])(*args)
+  argv = ["eval", "--num-episodes", "4"]
+  program_cache.write_hint(argv)
+  assert program_cache.read_hint(["eval", "--num-episodes", "5"]) == []
+  programs = program_cache.read_hint(argv)
+  assert [p for p, _ in programs] == program_cache._USED and len(programs) == 1
+  assert program_cache.preload(programs) == [programs[0][0]]
+  ahead = program_cache._LOADING[programs[0][0]].result()
+  p = program_cache.compiled(f, args, ["hint", 1])
+  assert p._compiled is ahead                  # taken, not compiled again
+  got = p(*args)
+  np.testing.assert_array_equal(got["y"], want["y"])
+  assert float(got["n"]) == float(want["n"])
+
+
 def test_the_key_follows_what_the_trace_depends_on():
   args = _args()
   k = program_cache.key(["r"], args)
@@ -162,10 +190,12 @@ def test_a_warm_eval_reads_every_program_and_writes_the_same_records(tmp_path):
   same records, which are also those of the programs traced in this process."""
   cache = tmp_path / "cache"
   cold = _eval(tmp_path / "a", cache)
-  kept = {p.name: p.stat().st_mtime_ns for p in (cache / "programs").iterdir()}
+  kept = {p.name: p.stat().st_mtime_ns for p in (cache / "programs").iterdir() if p.is_file()}
   assert len(kept) == 3, kept                  # prelude, rollout, shortest paths
+  hints = list((cache / "programs" / "hints").iterdir())   # what the next identical command compiles ahead
+  assert len(hints) == 1 and sorted(json.loads(hints[0].read_text())["programs"]) == sorted(kept)
   warm = _eval(tmp_path / "b", cache)
-  assert {p.name: p.stat().st_mtime_ns for p in (cache / "programs").iterdir()} == kept
+  assert {p.name: p.stat().st_mtime_ns for p in (cache / "programs").iterdir() if p.is_file()} == kept
   summary = json.loads((tmp_path / "b" / "summary.json").read_text())
   assert summary["timing"]["first_rollout_at_s"] > 0
   rec, _ = evaluation.run_episodes(spec_lib.resolve("clutter", "state_machine", None,

@@ -33,16 +33,18 @@ the compilation cache.
 """
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import hashlib
 import json
 import os
 import pickle
 import re
+import threading
 
 import jax
 
-FORMAT = 1          # bump when the file layout changes
+FORMAT = 2          # bump when the file layout changes (2: the result tree pickled apart)
 _DIR: list[str | None] = [None]
 _PACKAGES = ("mjx_env", "policies", "eval")
 
@@ -57,8 +59,9 @@ def directory() -> str | None:
 
 
 def _root() -> str:
-  import mjx_env
-  return os.path.dirname(os.path.dirname(os.path.abspath(mjx_env.__file__)))
+  """The directory holding batchnav's packages (mjx_env, policies, eval and
+  assets are installed side by side), found without importing them."""
+  return os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @functools.lru_cache(maxsize=1)
@@ -180,13 +183,16 @@ def _flat(fn, tree, box):
   return flat
 
 
-_READ: dict = {}   # path -> (Exported, out_tree) read by this process (a key's content never changes)
+_READ: dict = {}   # path -> (Exported, pickled out_tree) read by this process (a key's content never changes)
+_TREES: dict = {}  # path -> out_tree
 
 
-def _read(path):
-  """The (Exported, out_tree) kept at `path`, or None: no file, or one torn,
-  foreign or stale (the caller traces again and replaces it). Read once per
-  process: output_shapes and compiled ask for the same file."""
+def _read_exported(path):
+  """(Exported, its pickled result tree) kept at `path`, or None: no file,
+  or one torn, foreign or stale. Imports nothing of batchnav's (the result
+  tree, which names batchnav's types, stays pickled), so the thread that
+  starts the device can use it while batchnav imports. Read once per
+  process."""
   if path in _READ:
     return _READ[path]
   if not os.path.exists(path):
@@ -194,7 +200,7 @@ def _read(path):
   try:
     with open(path, "rb") as f:
       blob = pickle.load(f)
-    if blob.get("format") != FORMAT:
+    if blob.get("format") != FORMAT or not isinstance(blob.get("out_tree"), bytes):
       return None
     got = _READ[path] = jax.export.deserialize(bytearray(blob["exported"])), blob["out_tree"]
     return got
@@ -202,16 +208,113 @@ def _read(path):
     return None
 
 
+def _read(path):
+  """The (Exported, out_tree) kept at `path`, or None (the caller traces
+  again and replaces it). Read once per process: output_shapes and
+  compiled ask for the same file."""
+  got = _read_exported(path)
+  if got is None:
+    return None
+  if path not in _TREES:
+    try:
+      _TREES[path] = pickle.loads(got[1])
+    except Exception:   # noqa: BLE001 - a type that is gone: traced again
+      return None
+  return got[0], _TREES[path]
+
+
 def _write(path, exported, out_tree, recipe) -> None:
   from eval.output import results
   blob = pickle.dumps({"format": FORMAT, "recipe": recipe, "exported": bytes(exported.serialize()),
-                       "out_tree": out_tree}, protocol=pickle.HIGHEST_PROTOCOL)
+                       "out_tree": pickle.dumps(out_tree, protocol=pickle.HIGHEST_PROTOCOL)},
+                      protocol=pickle.HIGHEST_PROTOCOL)
 
   def w(tmp):
     with open(tmp, "wb") as f:
       f.write(blob)
   os.makedirs(os.path.dirname(path), exist_ok=True)
   results.atomic_write(path, w)
+
+
+_USED: list[str] = []    # the kept programs this process compiled, in order (hints)
+_LOADING: dict = {}      # path -> Future of the program compiled ahead (preload)
+_LOCK = threading.Lock()
+
+
+def _note(path: str) -> None:
+  with _LOCK:
+    if path not in _USED:
+      _USED.append(path)
+
+
+def hint_path(argv) -> str | None:
+  """Where the kept programs a command read last time are listed: keyed on
+  its arguments, the working directory, the BATCHNAV_ settings and
+  batchnav's sources. None where programs are not kept."""
+  if _DIR[0] is None:
+    return None
+  env = sorted((k, v) for k, v in os.environ.items() if k.startswith("BATCHNAV_"))
+  ident = {"argv": list(argv), "cwd": os.path.realpath(os.getcwd()), "env": env, "source": source_digest()}
+  return os.path.join(_DIR[0], "hints", hashlib.sha256(json.dumps(ident).encode()).hexdigest() + ".json")
+
+
+def write_hint(argv) -> None:
+  """Lists the kept programs this process compiled under `argv`'s hint
+  (nothing where none was compiled or programs are not kept)."""
+  path = hint_path(argv)
+  if path is None or not _USED:
+    return
+  from eval.output import results
+  try:
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    results.write_json(path, {"programs": [os.path.basename(p) for p in _USED]})
+  except OSError:   # a read-only or full disk: the next run reads its programs as it reaches them
+    pass
+
+
+def read_hint(argv) -> list:
+  """The kept programs `argv` read last time (its hint), deserialized:
+  [(path, Exported)]; empty without a hint or where programs are not kept.
+  Needs no device and imports nothing of batchnav's."""
+  path = hint_path(argv)
+  if path is None or not os.path.isfile(path):
+    return []
+  try:
+    with open(path) as f:
+      names = json.load(f)["programs"]
+  except Exception:   # noqa: BLE001 - a torn or foreign hint: nothing ahead
+    return []
+  out = []
+  for n in names:
+    p = os.path.join(_DIR[0], os.path.basename(str(n)))
+    got = _read_exported(p)
+    if got is not None:
+      out.append((p, got[0]))
+  return out
+
+
+def preload(programs) -> list[str]:
+  """Compiles ahead, in this thread, the programs `read_hint` returned, each
+  for its own argument shapes: the process's `compiled` then takes them
+  instead of compiling them when it reaches them (waiting for one still
+  compiling here). `batchnav` calls this in the thread that starts the
+  device, while the rest of batchnav imports (eval/launch.py). Returns the
+  paths compiled ahead (none where programs are not usable here)."""
+  if not programs or not usable():
+    return []
+  futs = []
+  with _LOCK:
+    for p, exported in programs:
+      if p not in _LOADING:
+        _LOADING[p] = concurrent.futures.Future()
+        futs.append((p, exported, _LOADING[p]))
+  for p, exported, fut in futs:
+    try:
+      shapes = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type) for a in exported.in_avals]
+      fut.set_result(jax.jit(exported.call).lower(*shapes).compile())
+    except BaseException as e:   # noqa: BLE001 - compiled() then compiles it itself
+      fut.set_exception(e)
+  return [p for p, _, _ in futs]
 
 
 def usable() -> bool:
@@ -259,7 +362,17 @@ def compiled(fn, args, recipe):
       pass
   else:
     exported, out_tree = got
-  return Program(jax.jit(exported.call).lower(*leaves).compile(), out_tree)
+    ahead = _LOADING.get(path)
+    if ahead is not None:
+      try:
+        prog = Program(ahead.result(), out_tree)
+        _note(path)
+        return prog
+      except Exception:   # noqa: BLE001 - the ahead compile failed: compile it here
+        pass
+  prog = Program(jax.jit(exported.call).lower(*leaves).compile(), out_tree)
+  _note(path)
+  return prog
 
 
 KINDS = ("prelude", "solver", "runner", "grid", "trajectories")
