@@ -117,4 +117,4 @@ def finish(rc: int) -> None:
       pass
   if multi:
     raise SystemExit(rc)
-  os._exit(rc)
+  os._exit(int(rc or 0))
