@@ -30,6 +30,12 @@ others); one process on one device. Anything
 else is traced as before. A file that cannot be read or deserialized is
 traced again and replaced. `BATCHNAV_COMPILE_CACHE=off` turns this off with
 the compilation cache.
+
+A `batchnav` process also lists, under `hints/`, the kept programs each
+command compiled (keyed on its arguments, working directory, BATCHNAV_
+settings and the sources' digest); the next identical command reads that
+list before importing the rest of batchnav and compiles those programs in
+the thread that starts the device (read_hint, preload; eval/launch.py).
 """
 from __future__ import annotations
 
