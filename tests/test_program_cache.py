@@ -80,6 +80,10 @@ def test_a_command_s_programs_are_compiled_ahead_from_its_hint(kept, monkeypatch
   want = program_cache.compiled(f, args, ["hint", 1])(*args)
   argv = ["eval", "--num-episodes", "4"]
   program_cache.write_hint(argv)
+  hint = program_cache.hint_path(argv)
+  written = os.stat(hint).st_mtime_ns
+  program_cache.write_hint(argv)               # the same programs again: the file is left as it is
+  assert os.stat(hint).st_mtime_ns == written
   assert program_cache.read_hint(["eval", "--num-episodes", "5"]) == []
   programs = program_cache.read_hint(argv)
   assert [p for p, _ in programs] == program_cache._USED and len(programs) == 1

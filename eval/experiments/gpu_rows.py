@@ -213,9 +213,9 @@ def main(argv=None) -> int:
   only = [c for c in a.only.split(",") if c]
   if only:
     known = {cname for n in names for cname, _, _ in parts[n]}
-    if any(c not in known for c in only):
-      c = next(c for c in only if c not in known)
-      print(f"gpu_rows: error: --only: {c!r} is no command of the parts named; "
+    unknown = [c for c in only if c not in known]
+    if unknown:
+      print(f"gpu_rows: error: --only: {unknown[0]!r} is no command of the parts named; "
             f"choose from {', '.join(sorted(known))}", file=sys.stderr)
       return 2
     parts = {n: [cmd for cmd in parts[n] if cmd[0] in only] for n in names}

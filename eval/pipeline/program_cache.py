@@ -242,6 +242,11 @@ def _write(path, exported, out_tree, recipe) -> None:
   results.atomic_write(path, w)
 
 
+def _shapes(avals) -> list:
+  """An exported program's argument or result avals as ShapeDtypeStructs."""
+  return [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type) for a in avals]
+
+
 _USED: list[str] = []    # the kept programs this process compiled, in order (hints)
 _LOADING: dict = {}      # path -> Future of the program compiled ahead (preload)
 _LOCK = threading.Lock()
@@ -270,10 +275,17 @@ def write_hint(argv) -> None:
   path = hint_path(argv)
   if path is None or not _USED:
     return
+  hint = {"programs": [os.path.basename(p) for p in _USED]}
+  try:
+    with open(path) as f:
+      if json.load(f) == hint:
+        return   # a warm run's hint is already there: no write (and disk flush) at every exit
+  except Exception:   # noqa: BLE001 - none yet, or torn: write it
+    pass
   from eval.output import results
   try:
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    results.write_json(path, {"programs": [os.path.basename(p) for p in _USED]})
+    results.write_json(path, hint)
   except OSError:   # a read-only or full disk: the next run reads its programs as it reaches them
     pass
 
@@ -316,8 +328,7 @@ def preload(programs) -> list[str]:
         futs.append((p, exported, _LOADING[p]))
   for p, exported, fut in futs:
     try:
-      shapes = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type) for a in exported.in_avals]
-      fut.set_result(jax.jit(exported.call).lower(*shapes).compile())
+      fut.set_result(jax.jit(exported.call).lower(*_shapes(exported.in_avals)).compile())
     except BaseException as e:   # noqa: BLE001 - compiled() then compiles it itself
       fut.set_exception(e)
   return [p for p, _, _ in futs]
@@ -339,8 +350,7 @@ def output_shapes(args, recipe):
   if got is None:
     return None
   exported, out_tree = got
-  return jax.tree.unflatten(out_tree, [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
-                                       for a in exported.out_avals])
+  return jax.tree.unflatten(out_tree, _shapes(exported.out_avals))
 
 
 def compiled(fn, args, recipe):
@@ -368,17 +378,17 @@ def compiled(fn, args, recipe):
       pass
   else:
     exported, out_tree = got
-    ahead = _LOADING.get(path)
-    if ahead is not None:
-      try:
-        prog = Program(ahead.result(), out_tree)
-        _note(path)
-        return prog
-      except Exception:   # noqa: BLE001 - the ahead compile failed: compile it here
-        pass
-  prog = Program(jax.jit(exported.call).lower(*leaves).compile(), out_tree)
+  executable = None
+  ahead = _LOADING.get(path) if got is not None else None
+  if ahead is not None:
+    try:
+      executable = ahead.result()
+    except Exception:   # noqa: BLE001 - the ahead compile failed: compile it here
+      pass
+  if executable is None:
+    executable = jax.jit(exported.call).lower(*leaves).compile()
   _note(path)
-  return prog
+  return Program(executable, out_tree)
 
 
 KINDS = ("prelude", "solver", "runner", "grid", "trajectories")
