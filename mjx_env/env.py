@@ -40,6 +40,11 @@ from mjx_env.sensors import LidarNoise
 from mjx_env.world import World
 
 P, S = struct.param, struct.static
+# MJX's contact candidates by default: the 4 nearest boxes and the 4 nearest pillars
+# (obstacle_slots.py). The contacts are every slot's wherever no more than 4 of a kind
+# touch the robot at once; on clutter, BARN and the maps every episode measured ended
+# bitwise the same as with every slot (docs/backends.md), at 2.4-3.7x the rollout speed.
+CONTACT_SLOTS = 4
 
 
 def world_key(episode_key: jax.Array) -> jax.Array:
@@ -60,9 +65,11 @@ class EnvConfig:
   physics_dt: float = S(0.01, lo=1e-4, hi=0.05, doc="physics step [s]")
   solver_iterations: int = S(8, lo=1, hi=100,
                              doc="MJX constraint solver iterations (kinematic drive on the mjx backend)")
-  contact_slots: int = S(0, lo=0, hi=100000,
-                         doc="MJX contact candidates (kinematic drive on the mjx backend): 0 every obstacle "
-                             "slot; k > 0 the k nearest boxes and k nearest pillars, chosen every physics step")
+  contact_slots: int = S(CONTACT_SLOTS, lo=0, hi=100000,
+                         doc="MJX contact candidates (kinematic drive on the mjx backend): k > 0 the k nearest "
+                             "boxes and k nearest pillars, chosen every physics step; 0 every obstacle slot "
+                             "(the planar backend and the wheeled drive test every obstacle: there only 0 "
+                             f"and the default, {CONTACT_SLOTS}, are accepted)")
   control_period: float = S(0.1, lo=1e-3, hi=10.0, doc="sense-and-act period [s], a multiple of physics_dt")
   time_limit: float = P(60.0, lo=0.1, hi=3600.0,
                         doc="episode time limit [s] (traced: runs of any limit share one compiled program)")
@@ -111,9 +118,9 @@ class EnvConfig:
     struct.require(self.solver_iterations == 8 or (self.drive == "kinematic" and self.backend == "mjx"),
                    f"{prefix}solver_iterations applies to the kinematic drive on the mjx backend only "
                    f"(the planar backend has no solver; the wheeled drive fixes its own)")
-    struct.require(self.contact_slots == 0 or (self.drive == "kinematic" and self.backend == "mjx"),
-                   f"{prefix}contact_slots applies to the kinematic drive on the mjx backend only "
-                   f"(the planar backend tests the footprint against every obstacle exactly)")
+    struct.require(self.contact_slots in (0, CONTACT_SLOTS) or (self.drive == "kinematic" and self.backend == "mjx"),
+                   f"{prefix}contact_slots={self.contact_slots} applies to the kinematic drive on the mjx "
+                   f"backend only (the planar backend and the wheeled drive test every obstacle)")
     struct.require(abs(k - round(k)) < 1e-6 and round(k) >= 1,
                    f"{prefix}control_period={self.control_period} must be a positive multiple of "
                    f"{prefix}physics_dt={self.physics_dt}")

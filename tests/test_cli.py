@@ -138,7 +138,7 @@ BAD = [
     (["bench", "--backends", "gpu"], "backends"),
     (["bench", "--devices", "1,64"], "devices"),
     (["bench", "--set", "env.physics_dtt=0.05"], "physics_dtt"),
-    (["eval", "--set", "env.contact_slots=4", "--set", "env.backend=planar"], "contact_slots"),
+    (["eval", "--set", "env.contact_slots=8", "--set", "env.backend=planar"], "contact_slots"),
     (["eval", "--set", "env.contact_slots=-1"], "contact_slots"),
     (["bench", "--set", "env.physics_dt=-1"], "physics_dt"),
 ]

@@ -280,3 +280,22 @@ def test_contact_slots_give_the_contacts_of_every_slot():
   # 0.22 m/s for 2.5 s would reach x = 0.55; the box face at 0.4 stops the footprint first.
   assert poses[0][0] < 0.4 - robot.radius + 0.02
   np.testing.assert_allclose(poses[2], poses[0], atol=1e-5)
+
+
+def test_contact_slots_default_to_four_on_mjx_only():
+  """A user who sets nothing gets 4 box and 4 pillar slots on the MJX
+  kinematic drive; the planar backend and the wheeled drive, which test
+  every obstacle, take the default (and 0) but refuse another count."""
+  from mjx_env import ConfigError, EnvConfig
+  from mjx_env.drives import make_drive
+  from mjx_env import robots
+  assert EnvConfig().contact_slots == 4
+  robot = robots.get("turtlebot3_burger")
+  c = EnvConfig()
+  drive = make_drive(robot, 6, 6, c.drive, c.backend, c.physics_dt, c.solver_iterations, c.contact_slots)
+  assert (len(drive._ids[0]), len(drive._ids[1])) == (4, 4)
+  for backend, drive_kind in (("planar", "kinematic"), ("mjx", "wheeled")):
+    for k in (0, 4):
+      EnvConfig(backend=backend, drive=drive_kind, contact_slots=k).check()
+    with pytest.raises(ConfigError, match="contact_slots=8"):
+      EnvConfig(backend=backend, drive=drive_kind, contact_slots=8).check()

@@ -25,7 +25,8 @@ Parts (`--parts list` prints them with their commands):
   x1s  planar rollouts to 131,072 worlds, the lidar to 262,144 worlds, the
        C MuJoCo baseline timed >= 10 s, median of 3; then the BARN-class
        lidar row (720 rays x 365 cylinders) on its own, its compile being long
-  x4   the MJX rows again with env.contact_slots=4
+  x0   part x2s again with env.contact_slots=0 (every obstacle slot, the
+       default before 4 slots were)
   h    docs/examples/host_controller.py at 4,096 worlds (docs/your_controller.md)
   mi   the map tile index at 1,024 worlds (docs/maps.md, "The tile index")
   b    BARN's 300 worlds x 100 for vfh, state_machine, potential_field,
@@ -78,9 +79,10 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
               ("bench_barn_lidar", 420, BN + [
                   "bench", "--backends", "planar", "--batch-sizes", "4096", "--lidar-batches", "4096",
                   "--barn-lidar", "--baseline-episodes", "0", "--out", o("bench_barn_lidar.json")])],
-      "x4": [("bench_mjx_k4", 200, BN + [
+      "x0": [("bench_mjx_e2e_k0", 480, BN + [
           "bench", "--backends", "mjx", "--batch-sizes", "4096,32768", "--lidar-batches", "4096",
-          "--baseline-episodes", "0", "--set", "env.contact_slots=4", "--out", o("bench_mjx_k4.json")])],
+          "--baseline-episodes", "0", "--e2e-episodes", "10000", "--set", "env.contact_slots=0",
+          "--out", o("bench_mjx_e2e_k0.json")])],
       "h": [("host_policy_only", 120, ["docs/examples/host_controller.py", "--worlds", "4096", "--steps", "50",
                                        "--policy-only"]),
             ("host_loop", 180, ["docs/examples/host_controller.py", "--worlds", "4096", "--steps", "50"])],
