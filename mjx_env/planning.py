@@ -4,11 +4,12 @@ path, and the path itself (a global plan for controllers that follow one).
 The arena is rasterised at `cell` metres; a cell is free when the robot's
 footprint disc centred there overlaps no obstacle (exact clearance, so every
 obstacle, low ones included, blocks). Shortest path lengths from the start
-cell are computed by repeated relaxation over the 8-neighbour grid (moves of
-h and h*sqrt(2); a diagonal move needs both side cells free, so paths never
-cut a corner), in plain JAX and batched over worlds: to convergence, or
-until the one distance asked for is final (`distance_field`'s target), which
-leaves that distance and every shorter one bitwise as convergence would.
+cell are computed by relaxation over the 8-neighbour grid (moves of h and
+h*sqrt(2); a diagonal move needs both side cells free, so paths never cut a
+corner), in plain JAX and batched over worlds, to convergence: Gauss-Seidel
+passes along the grid's four directions, each cell updated from the cells
+already updated before it in the pass, so one pass carries a distance
+across the whole grid.
 
 The world is solvable when some free cell reached from the start lies in the
 goal (the goal disc, or past the finish line). The grid path is an upper bound
@@ -31,23 +32,31 @@ from mjx_env.world import World
 
 INF = jnp.inf
 PLAN_CELL = 0.05   # [m] grid of the global plan and of solvability
-# Read when a program is traced: False gives the relaxation of the build
-# before 8d6d6bf (every field to convergence, its target ignored; shifts by
-# roll and overwrite), the baseline eval/experiments/planning_cost.py times.
-CURRENT_RELAXATION = True
+# The relaxation `distance_field` traces (the same values in every form):
+# "sweeps"  Gauss-Seidel passes to convergence (the current form);
+# "jacobi"  every cell from its neighbours' previous values, sweep after sweep,
+#           stopped once the target's distance is final (the form before the
+#           passes; shifts by one pad);
+# "roll"    Jacobi sweeps to convergence, shifts by roll and overwrite (the form
+#           before 8d6d6bf).
+# The older forms are the baselines eval/experiments/planning_cost.py times.
+RELAXATIONS = ("sweeps", "jacobi", "roll")
+RELAXATION = "sweeps"
 
 
 @contextlib.contextmanager
-def previous_relaxation():
-  """Programs traced inside relax as the previous build did (same values).
+def relaxation(form: str):
+  """Programs traced inside relax in `form` (one of RELAXATIONS; same values).
   A function jax has already traced keeps its form: clear jax's caches
   (jax.clear_caches()) before tracing it here."""
-  global CURRENT_RELAXATION
-  old, CURRENT_RELAXATION = CURRENT_RELAXATION, False
+  global RELAXATION
+  if form not in RELAXATIONS:
+    raise ValueError(f"relaxation: {form!r} is none of {RELAXATIONS}")
+  old, RELAXATION = RELAXATION, form
   try:
     yield
   finally:
-    CURRENT_RELAXATION = old
+    RELAXATION = old
 
 
 def arena_extent(scenario_config):
@@ -92,7 +101,7 @@ def shift(a, di, dj, fill):
   """a moved by (di, dj) cells along its first two axes, `fill` shifted in
   (one pad with a negative edge: no copy of the whole array per edge)."""
   a = jnp.asarray(a)
-  if not CURRENT_RELAXATION:
+  if RELAXATION == "roll":
     return _shift_by_roll(a, di, dj, fill)
   cfg = [(di, -di, 0), (dj, -dj, 0)] + [(0, 0, 0)] * (a.ndim - 2)
   return jax.lax.pad(a, jnp.asarray(fill, a.dtype), cfg)
@@ -110,19 +119,30 @@ NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -
 
 def distance_field(d0, free, cell: float, target=None):
   """Grid distances (nx, ny) from the seeded cells of d0 (0 or a start
-  offset there, +inf elsewhere) over the free cells, by 8-neighbour
-  relaxation to convergence; a diagonal move needs both side cells free (no
-  corner cutting).
+  offset there, +inf elsewhere and on every blocked cell) over the free
+  cells: the least float sum over the 8-neighbour walks from a seed (a
+  diagonal move needs both side cells free: no corner cutting), each walk
+  summed in its own order, seed value first.
 
-  With `target` (an (nx, ny) bool mask), the relaxation stops as soon as the
-  distance of the nearest target cell is final, and every cell at most that
-  far away holds its converged value, bitwise; cells farther away may hold
-  larger values than the converged ones. Why it is exact: after k sweeps
-  every cell holds the least float sum over the walks of at most k moves
-  (rounding is monotone), and a walk of more moves, each at least `cell`
-  long, sums to more than k * cell * (1 - 4 k u), u = 2**-24 the float32
-  rounding, which the stopping test compares against. A goal a tenth of the
-  map's diameter away stops after about a tenth of the sweeps."""
+  Every form of RELAXATIONS gives that field bitwise. A relaxation's values
+  are always such walk sums, never below the least, and where no cell can
+  improve, each cell is at most every walk's sum (by induction over the
+  walk, rounding being monotone): so any relaxation run until nothing
+  changes ends on the same floats, whatever its order of updates. The
+  passes (the default form) get there in a few sweeps of the grid where
+  Jacobi sweeps need as many as the farthest distance has cells.
+
+  `target` (an (nx, ny) bool mask) lets the "jacobi" form stop once the
+  distance of the nearest target cell is final: every cell at most that
+  far away then holds the converged value, bitwise; cells farther away may
+  hold larger values. The other forms return the converged field, which
+  meets that too. Why the stop is exact: after k sweeps every cell holds
+  the least float sum over the walks of at most k moves, and a walk of more
+  moves, each at least `cell` long, sums to more than
+  k * cell * (1 - 4 k u), u = 2**-24 the float32 rounding, which the
+  stopping test compares against."""
+  if RELAXATION == "sweeps":
+    return _passes_to_convergence(d0, free, cell)
   nx, ny = free.shape
   h, hd = cell, cell * math.sqrt(2.0)
 
@@ -133,14 +153,14 @@ def distance_field(d0, free, cell: float, target=None):
     best = d
     for di, dj in NEIGHBOURS[:4]:
       best = jnp.minimum(best, shift(d, di, dj, INF) + h)
-    now = sides if CURRENT_RELAXATION else [   # the previous build: every sweep
+    now = sides if RELAXATION == "jacobi" else [   # the form before 8d6d6bf: every sweep
         shift(free, di, 0, False) & shift(free, 0, dj, False) for di, dj in NEIGHBOURS[4:]]
     for (di, dj), side in zip(NEIGHBOURS[4:], now):
       best = jnp.minimum(best, jnp.where(side, shift(d, di, dj, INF) + hd, INF))
     return jnp.where(free, best, INF)
 
   def settled(d, it):
-    if target is None or not CURRENT_RELAXATION:
+    if target is None or RELAXATION != "jacobi":
       return jnp.asarray(False)
     near = jnp.min(jnp.where(target, d, INF))
     k = it.astype(jnp.float32)
@@ -157,6 +177,53 @@ def distance_field(d0, free, cell: float, target=None):
 
   d, _, _ = jax.lax.while_loop(cond, body, (d0, jnp.asarray(True), 0))
   return d
+
+
+def _pass(d, free, h: float, hd: float, reverse: bool):
+  """One Gauss-Seidel pass along axis 0 (towards higher indices, or lower
+  with `reverse`): each column takes the straight and both diagonal moves
+  from the column before it in the pass, already updated."""
+  ny = d.shape[1]
+  inf1 = jnp.full((1,), INF, d.dtype)
+  no1 = jnp.zeros((1,), bool)
+
+  def step(carry, x):
+    p, pfree = carry                       # the column before, updated, and its free cells
+    col, cfree = x
+    p_lo = jnp.concatenate([inf1, p[:-1]])           # p[j - 1]
+    p_hi = jnp.concatenate([p[1:], inf1])            # p[j + 1]
+    f_lo = jnp.concatenate([no1, cfree[:-1]])        # free[i, j - 1]
+    f_hi = jnp.concatenate([cfree[1:], no1])         # free[i, j + 1]
+    best = jnp.minimum(col, p + h)
+    best = jnp.minimum(best, jnp.where(pfree & f_lo, p_lo + hd, INF))
+    best = jnp.minimum(best, jnp.where(pfree & f_hi, p_hi + hd, INF))
+    new = jnp.where(cfree, best, INF)
+    return (new, cfree), new
+
+  start = (jnp.full((ny,), INF, d.dtype), jnp.zeros((ny,), bool))
+  return jax.lax.scan(step, start, (d, free), reverse=reverse)[1]
+
+
+def _passes_to_convergence(d0, free, cell: float):
+  """distance_field by passes along +x, -x, +y, -y, repeated until one
+  round changes nothing."""
+  h, hd = cell, cell * math.sqrt(2.0)
+  free_t = free.T
+
+  def round_(d):
+    d = _pass(_pass(d, free, h, hd, False), free, h, hd, True)
+    return _pass(_pass(d.T, free_t, h, hd, False), free_t, h, hd, True).T
+
+  def cond(c):
+    return c[1] & (c[2] < free.size)
+
+  def body(c):
+    d, _, it = c
+    d2 = round_(d)
+    return d2, jnp.any(d2 < d), it + 1
+
+  d0 = jnp.where(free, d0, INF)
+  return jax.lax.while_loop(cond, body, (d0, jnp.asarray(True), 0))[0]
 
 
 @functools.partial(jax.jit, static_argnames=("nx", "ny", "cell"))

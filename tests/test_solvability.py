@@ -76,44 +76,50 @@ def test_finish_line_goal():
 
 
 def test_relaxation_stops_at_the_target_with_the_converged_distances():
-  """distance_field with a target stops once the target's distance is
-  final: every cell at most that far holds the converged value bitwise
-  (random mazes, several seeds and targets), and a cell far beyond it has
-  not been reached yet, which is what saves the sweeps."""
+  """distance_field's passes (its current form) give the converged field of
+  the Jacobi sweeps bitwise, and the Jacobi form with a target stops once
+  the target's distance is final: every cell at most that far holds the
+  converged value bitwise (random mazes, several seeds and targets), and a
+  cell far beyond it has not been reached yet, which is what saved sweeps."""
   import jax
   rng = np.random.default_rng(3)
-  field = jax.jit(solvability.distance_field, static_argnames="cell")
-  for trial in range(12):
-    free = rng.random((40, 30)) > 0.3
-    seeds = rng.integers(0, (40, 30), (4, 2))      # several seeds, offsets up to 12 cells (as the goal cells of a plan)
-    free[seeds[:, 0], seeds[:, 1]] = True
-    d0 = jnp.full(free.shape, jnp.inf).at[seeds[:, 0], seeds[:, 1]].set(rng.uniform(0, 0.6, 4).astype(np.float32))
-    full = np.asarray(field(d0, jnp.asarray(free), cell=0.05))
-    if trial == 0:   # the previous build's relaxation (planning_cost's baseline) gives the same field
-      with solvability.previous_relaxation():
-        # a function of its own, so that jax traces it here, not reusing field's trace
-        before = jax.jit(lambda d, f: solvability.distance_field(d, f, 0.05))(d0, jnp.asarray(free))
-      np.testing.assert_array_equal(np.asarray(before), full)
-    reached = np.argwhere(np.isfinite(full))
-    i, j = reached[rng.integers(len(reached))]
-    target = jnp.zeros(free.shape, bool).at[i, j].set(True)
-    part = np.asarray(field(d0, jnp.asarray(free), cell=0.05, target=target))
-    near = full <= full[i, j]
-    assert part[i, j] == full[i, j]
-    np.testing.assert_array_equal(part[near], full[near])
-    assert np.all(part >= full)
-  # a seed 3 moves away (0 m) against one next to the target with a 2.5-cell
-  # offset: the target's first value (3.5 cells, after 1 sweep) is not its
-  # distance (3 cells, after 3 sweeps)
-  line = np.zeros((12, 3), bool)
-  line[:, 1] = True
-  d0 = jnp.full((12, 3), jnp.inf).at[0, 1].set(0.0).at[4, 1].set(0.125)
-  at3 = jnp.zeros((12, 3), bool).at[3, 1].set(True)
-  assert abs(float(field(d0, jnp.asarray(line), cell=0.05, target=at3)[3, 1]) - 0.15) < 1e-6
-  corridor = np.zeros((200, 3), bool)
-  corridor[:, 1] = True
-  d0 = jnp.full((200, 3), jnp.inf).at[0, 1].set(0.0)
-  target = jnp.zeros((200, 3), bool).at[10, 1].set(True)
-  part = np.asarray(field(d0, jnp.asarray(corridor), cell=0.05, target=target))
-  assert abs(part[10, 1] - 0.5) < 1e-6
-  assert np.isinf(part[100, 1])
+  passes = jax.jit(lambda d, f: solvability.distance_field(d, f, 0.05))   # the current form
+  # the form whose stop at the target this test holds to; the passes were not traced yet
+  with solvability.relaxation("jacobi"):
+    field = jax.jit(solvability.distance_field, static_argnames="cell")
+    for trial in range(12):
+      free = rng.random((40, 30)) > 0.3
+      seeds = rng.integers(0, (40, 30), (4, 2))      # several seeds, offsets up to 12 cells (as the goal cells of a plan)
+      free[seeds[:, 0], seeds[:, 1]] = True
+      d0 = jnp.full(free.shape, jnp.inf).at[seeds[:, 0], seeds[:, 1]].set(rng.uniform(0, 0.6, 4).astype(np.float32))
+      full = np.asarray(field(d0, jnp.asarray(free), cell=0.05))
+      with solvability.relaxation("sweeps"):
+        np.testing.assert_array_equal(np.asarray(passes(d0, jnp.asarray(free))), full)
+      if trial == 0:   # so does the form before 8d6d6bf (planning_cost's older baseline)
+        with solvability.relaxation("roll"):
+          # a function of its own, so that jax traces it here, not reusing field's trace
+          before = jax.jit(lambda d, f: solvability.distance_field(d, f, 0.05))(d0, jnp.asarray(free))
+        np.testing.assert_array_equal(np.asarray(before), full)
+      reached = np.argwhere(np.isfinite(full))
+      i, j = reached[rng.integers(len(reached))]
+      target = jnp.zeros(free.shape, bool).at[i, j].set(True)
+      part = np.asarray(field(d0, jnp.asarray(free), cell=0.05, target=target))
+      near = full <= full[i, j]
+      assert part[i, j] == full[i, j]
+      np.testing.assert_array_equal(part[near], full[near])
+      assert np.all(part >= full)
+    # a seed 3 moves away (0 m) against one next to the target with a 2.5-cell
+    # offset: the target's first value (3.5 cells, after 1 sweep) is not its
+    # distance (3 cells, after 3 sweeps)
+    line = np.zeros((12, 3), bool)
+    line[:, 1] = True
+    d0 = jnp.full((12, 3), jnp.inf).at[0, 1].set(0.0).at[4, 1].set(0.125)
+    at3 = jnp.zeros((12, 3), bool).at[3, 1].set(True)
+    assert abs(float(field(d0, jnp.asarray(line), cell=0.05, target=at3)[3, 1]) - 0.15) < 1e-6
+    corridor = np.zeros((200, 3), bool)
+    corridor[:, 1] = True
+    d0 = jnp.full((200, 3), jnp.inf).at[0, 1].set(0.0)
+    target = jnp.zeros((200, 3), bool).at[10, 1].set(True)
+    part = np.asarray(field(d0, jnp.asarray(corridor), cell=0.05, target=target))
+    assert abs(part[10, 1] - 0.5) < 1e-6
+    assert np.isinf(part[100, 1])

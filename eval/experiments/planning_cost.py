@@ -1,20 +1,23 @@
 """Wall time of the grid planning programs (solvability's shortest path and
 the worlds-and-plans prelude, whose global plan path-following controllers
-use): the relaxation as it is (stopped once the distance asked for is
-final, shifts by one pad, the diagonal masks outside the loop) against the
-previous build's (to convergence, shifts by roll and overwrite), on the
-same worlds in the same run, with every output compared bitwise.
+use) in two forms of the relaxation (planning.RELAXATIONS), on the same
+worlds in the same run, with every output compared bitwise: by default the
+Gauss-Seidel passes ("sweeps", the current form) against the Jacobi sweeps
+stopped at the target ("jacobi", the form before them); `--baseline roll
+--against jacobi` is the comparison of the form before 8d6d6bf (Jacobi to
+convergence, shifts by roll and overwrite) with the Jacobi stop.
 
-  .venv/bin/python -m eval.experiments.planning_cost [--worlds 16] [--repeats 3] [--out FILE.json]
+  .venv/bin/python -m eval.experiments.planning_cost [--worlds 16] [--repeats 3]
+      [--baseline jacobi] [--against sweeps] [--out FILE.json]
 
 One row per (scenario, program): milliseconds per batch of --worlds worlds
 (median of --repeats timed calls after a compile-and-warm-up call) for both
-forms, their ratio, and whether every output is bitwise the same.
+forms (ms_previous: the baseline, ms_current: the form against it), their
+ratio, and whether every output is bitwise the same.
 """
 from __future__ import annotations
 
 import argparse
-import contextlib
 import hashlib
 import statistics
 import sys
@@ -67,7 +70,7 @@ def _time(fn, args, repeats: int):
   return 1e3 * statistics.median(times), _fingerprint(out)
 
 
-def run(worlds: int, repeats: int) -> list[dict]:
+def run(worlds: int, repeats: int, baseline: str = "jacobi", against: str = "sweeps") -> list[dict]:
   rows = []
   for label, scenario, policy, sets, names in CASES:
     spec = config_lib.resolve(scenario, policy, None, list(sets) + ["env.backend=planar"])
@@ -79,13 +82,14 @@ def run(worlds: int, repeats: int) -> list[dict]:
     for form in ("previous", "current"):
       jax.clear_caches()            # each form traces (and compiles) its own programs
       progs = _programs(spec)
-      with planning.previous_relaxation() if form == "previous" else contextlib.nullcontext():
+      with planning.relaxation(baseline if form == "previous" else against):
         for name in names:
           fn = progs[name]
           timed[(name, form)] = _time(jax.jit(fn), (w, keys, eps_j), repeats)
     for name in dict.fromkeys(n for n, _ in timed):
       full, fast = timed[(name, "previous")], timed[(name, "current")]
-      rows.append({"case": label, "program": name, "worlds": worlds, "ms_previous": full[0],
+      rows.append({"case": label, "program": name, "worlds": worlds, "baseline": baseline,
+                   "against": against, "ms_previous": full[0],
                    "ms_current": fast[0], "speedup": full[0] / fast[0], "bitwise_same": full[1] == fast[1]})
       r = rows[-1]
       print(f"{label:22s} {name:17s} {r['ms_previous']:9.1f} ms {r['ms_current']:9.1f} ms "
@@ -97,6 +101,10 @@ def parser() -> argparse.ArgumentParser:
   ap = experiments.argument_parser("python -m eval.experiments.planning_cost", __doc__)
   ap.add_argument("--worlds", type=int, default=16, help="worlds per program (default 16)")
   ap.add_argument("--repeats", type=int, default=3, help="timed calls after a warm-up; the median is reported (default 3)")
+  ap.add_argument("--baseline", default="jacobi", choices=planning.RELAXATIONS,
+                  help="the relaxation timed first (default jacobi, the form before the passes)")
+  ap.add_argument("--against", default="sweeps", choices=planning.RELAXATIONS,
+                  help="the relaxation timed against it (default sweeps, the current form)")
   ap.add_argument("--out", default=None, help="JSON file for the rows, with versions and device")
   return ap
 
@@ -106,8 +114,8 @@ def main(argv=None) -> int:
   if a.worlds < 1 or a.repeats < 1:
     print("error: --worlds and --repeats must be >= 1", file=sys.stderr)
     return 2
-  print(f"{'case':22s} {'program':17s} {'previous':>12s} {'current':>12s} speedup", flush=True)
-  rows = run(a.worlds, a.repeats)
+  print(f"{'case':22s} {'program':17s} {a.baseline:>12s} {a.against:>12s} speedup", flush=True)
+  rows = run(a.worlds, a.repeats, a.baseline, a.against)
   if a.out:
     results.write_json(a.out, {"rows": rows, "device": str(jax.devices()[0]), "versions": results.versions()})
   return 0 if all(r["bitwise_same"] for r in rows) else 1
