@@ -42,8 +42,9 @@ from mjx_env.world import World
 P, S = struct.param, struct.static
 # MJX's contact candidates by default: the 4 nearest boxes and the 4 nearest pillars
 # (obstacle_slots.py). The contacts are every slot's wherever no more than 4 of a kind
-# touch the robot at once; on clutter, BARN and the maps every episode measured ended
-# bitwise the same as with every slot (docs/backends.md), at 2.4-3.7x the rollout speed.
+# touch the robot at once. In every paired run measured (clutter, BARN, maps, the ROSbot 2)
+# each episode ended as with every slot, paths within 7.3e-5 m where it collided (the
+# solver's float order), at 1.4-6x the rollout speed (docs/backends.md).
 CONTACT_SLOTS = 4
 
 

@@ -160,23 +160,28 @@ def distance_field(d0, free, cell: float, target=None):
     return jnp.where(free, best, INF)
 
   def settled(d, it):
-    if target is None or RELAXATION != "jacobi":
-      return jnp.asarray(False)
     near = jnp.min(jnp.where(target, d, INF))
     k = it.astype(jnp.float32)
     return near <= k * h * (1.0 - 4.0 * k * 2.0 ** -24)
 
+  stop = settled if target is not None and RELAXATION == "jacobi" else None
+  return _until_unchanged(relax, d0, nx * ny, stop)
+
+
+def _until_unchanged(update, d0, limit: int, settled=None):
+  """`update` applied to d0 until a round lowers no cell (at most `limit`
+  rounds), or until settled(d, rounds done) where given."""
   def cond(c):
-    d, prev_changed, it = c
-    return prev_changed & (it < nx * ny) & ~settled(d, it)
+    d, changed, it = c
+    go = changed & (it < limit)
+    return go if settled is None else go & ~settled(d, it)
 
   def body(c):
     d, _, it = c
-    d2 = relax(d)
+    d2 = update(d)
     return d2, jnp.any(d2 < d), it + 1
 
-  d, _, _ = jax.lax.while_loop(cond, body, (d0, jnp.asarray(True), 0))
-  return d
+  return jax.lax.while_loop(cond, body, (d0, jnp.asarray(True), 0))[0]
 
 
 def _pass(d, free, h: float, hd: float, reverse: bool):
@@ -214,16 +219,7 @@ def _passes_to_convergence(d0, free, cell: float):
     d = _pass(_pass(d, free, h, hd, False), free, h, hd, True)
     return _pass(_pass(d.T, free_t, h, hd, False), free_t, h, hd, True).T
 
-  def cond(c):
-    return c[1] & (c[2] < free.size)
-
-  def body(c):
-    d, _, it = c
-    d2 = round_(d)
-    return d2, jnp.any(d2 < d), it + 1
-
-  d0 = jnp.where(free, d0, INF)
-  return jax.lax.while_loop(cond, body, (d0, jnp.asarray(True), 0))[0]
+  return _until_unchanged(round_, jnp.where(free, d0, INF), free.size)
 
 
 @functools.partial(jax.jit, static_argnames=("nx", "ny", "cell"))
