@@ -102,6 +102,25 @@ def test_compare_on_sweep_cells(small_sweep, capsys):
   assert "McNemar" in capsys.readouterr().out
 
 
+def test_compare_counts_what_differs_episode_by_episode(small_sweep, capsys):
+  """A run against itself is identical in every column; two cells differ
+  where, and by as much as, their tables do."""
+  sw, s, out = small_sweep
+  a, b = sweep.cell_dir(out, 0), sweep.cell_dir(out, 3)
+  same = compare.compare(a, a)["agreement"]
+  assert same["identical_episodes"] == N and same["differing"] == {} and same["columns"] > 20
+  ag = compare.compare(a, b)["agreement"]
+  ea, eb = compare.load(a)[1], compare.load(b)[1]
+  moved = np.asarray(ea["path_length_m"]) != np.asarray(eb["path_length_m"])
+  assert moved.any(), "cells r_safe 0.3/beta 0 and r_safe 0.6/beta 0.4 should not drive the same paths"
+  assert ag["differing"]["path_length_m"]["episodes"] == int(moved.sum())
+  assert ag["differing"]["path_length_m"]["max_abs_difference"] == pytest.approx(
+      float(np.abs(np.asarray(ea["path_length_m"]) - np.asarray(eb["path_length_m"])).max()))
+  assert "episode" not in ag["differing"] and ag["identical_episodes"] <= N - int(moved.sum())
+  assert cli.main(["compare", a, a]) == 0
+  assert f"identical in all {same['columns']} columns: {N} of {N} episodes" in capsys.readouterr().out
+
+
 def test_compare_refuses_different_worlds(tmp_path, capsys):
   a, b = str(tmp_path / "a"), str(tmp_path / "b")
   base = ["eval", "--num-episodes", str(N), "--no-plots", "--quiet", "--set", SHORT[0], "--set", SHORT[1]]

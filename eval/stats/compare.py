@@ -9,7 +9,12 @@ allow_different, and then the differences head the table. For each outcome
 and the trap escape: the difference in rate (A - B) with Newcombe's paired
 95% interval and an exact McNemar test; for time to goal, path length,
 clearance, SPL, escape time and dithering: the mean paired difference with a
-seeded bootstrap interval over episodes where both have a value.
+seeded bootstrap interval over episodes where both have a value. And how
+far the two agree episode by episode: how many episodes have every column
+both record the same (NaN the same as NaN), and, for each column that
+differs, in how many episodes and by how much at most, so that a change
+meant to keep results (a faster build, a setting believed neutral) can be
+checked on the same worlds.
 """
 from __future__ import annotations
 
@@ -72,6 +77,33 @@ METRICS = ("time_to_goal_s", "path_length_m", "min_clearance_m", "spl", "escape_
            "dithering_per_min")
 
 
+def agreement(ea: dict, eb: dict) -> dict:
+  """Episode by episode, over the columns both tables hold: the number of
+  episodes equal in every one (NaN equal to NaN), and per differing column
+  the episodes where it differs and, for a numeric one, the largest absolute
+  difference where both are finite."""
+  n = len(np.asarray(ea["episode"]))
+  same_all = np.ones(n, bool)
+  differing = {}
+  for k in sorted(set(ea) & set(eb)):
+    a, b = np.asarray(ea[k]), np.asarray(eb[k])
+    if a.dtype.kind in "fc" or b.dtype.kind in "fc":
+      a, b = a.astype(float), b.astype(float)
+      same = (a == b) | (np.isnan(a) & np.isnan(b))
+    else:
+      same = a == b
+    same_all &= same
+    if not same.all():
+      d = {"episodes": int((~same).sum())}
+      if a.dtype.kind in "biufc" and b.dtype.kind in "biufc":
+        both = ~same & np.isfinite(a.astype(float)) & np.isfinite(b.astype(float))
+        d["max_abs_difference"] = float(np.abs(a[both].astype(float) - b[both].astype(float)).max()) \
+            if both.any() else None
+      differing[k] = d
+  return {"identical_episodes": int(same_all.sum()), "columns": len(set(ea) & set(eb)),
+          "differing": differing}
+
+
 def compare(dir_a: str, dir_b: str, seed: int = 0, allow_different: bool = False) -> dict:
   sa, ea = load(dir_a)
   sb, eb = load(dir_b)
@@ -87,7 +119,8 @@ def compare(dir_a: str, dir_b: str, seed: int = 0, allow_different: bool = False
   out = {"a": {"dir": dir_a, "policy": sa["policy"], "label": label(dir_a, sa), "config": sa["config"]},
          "b": {"dir": dir_b, "policy": sb["policy"], "label": label(dir_b, sb), "config": sb["config"]},
          "setting_differences": diffs,
-         "num_episodes": int(len(oa)), "paired_episodes": int(valid.sum()), "outcomes": {}, "metrics": {}}
+         "num_episodes": int(len(oa)), "paired_episodes": int(valid.sum()), "agreement": agreement(ea, eb),
+         "outcomes": {}, "metrics": {}}
   for code, name in enumerate(OUTCOMES):
     if name == "numerical_failure":
       continue
@@ -112,6 +145,15 @@ def format_table(c: dict) -> str:
            f"{c['paired_episodes']} paired episodes"]
   if c.get("setting_differences"):
     lines.append("settings differ (--allow-different): " + "; ".join(c["setting_differences"]))
+  ag = c.get("agreement")
+  if ag:
+    line = (f"identical in all {ag['columns']} columns: {ag['identical_episodes']:,} of "
+            f"{c['num_episodes']:,} episodes")
+    if ag["differing"]:
+      line += "; differing: " + ", ".join(
+          f"{k} ({d['episodes']:,}" + (f", up to {d['max_abs_difference']:.3g}" if d.get("max_abs_difference")
+                                       is not None else "") + ")" for k, d in ag["differing"].items())
+    lines.append(line)
   lines.append(f"{'outcome':<10} {'rate A':>7} {'rate B':>7} {'A - B':>7}  {'95% interval':<18} "
                f"{'A only':>6} {'B only':>6} {'McNemar p':>10}")
   rows = dict(c["outcomes"], **({"escaped": c["escape"]} if "escape" in c else {}))
