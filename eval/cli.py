@@ -123,8 +123,9 @@ def _parser() -> argparse.ArgumentParser:
   p.add_argument("--workload", default="clutter-24", choices=("clutter-24",),
                  help="the timed worlds: clutter with 24 obstacle slots (default)")
   p.add_argument("--backends", default="mjx,planar", help="comma list of backends to time (default mjx,planar)")
-  p.add_argument("--batch-sizes", default=None, help="comma list (default: 64,256 on CPU; 1024..131072 on GPU)")
-  p.add_argument("--lidar-batches", default=None, help="comma list of lidar-only batch sizes")
+  p.add_argument("--batch-sizes", default=None, help="comma list, or none for no rollout rows "
+                 "(default: 64,256 on CPU; 1024..131072 on GPU)")
+  p.add_argument("--lidar-batches", default=None, help="comma list of lidar-only batch sizes, or none")
   p.add_argument("--baseline-episodes", type=int, default=None, help="C MuJoCo episodes (0: skip)")
   p.add_argument("--baseline-steps", type=int, default=100, help="control steps per baseline episode")
   p.add_argument("--time-limit", type=float, default=None, help="episode limit [s] (default 60)")
@@ -239,6 +240,7 @@ def _cmd_eval(a) -> int:
   r = evaluation.evaluate(spec=spec, num_episodes=a.num_episodes, seed=a.seed,
                           batch_size=a.batch_size, progress=_progress(a),
                           figures=0 if a.no_plots or not lead else evaluation.FIGURE_EPISODES)
+  launch.mark("evaluated_at_s")
   if not lead:
     return 0
   from eval.output import result_plots as plotting
@@ -256,6 +258,7 @@ def _cmd_eval(a) -> int:
     paths = plotting.plot_results(out, r.summary, r.episodes, trajectories=not a.no_plots,
                                   figures=r.figures)
     saved.result()
+  launch.mark("written_at_s")
   if a.save_trajectories:
     from eval.output import trajectories
     print(f"wrote {trajectories.save(out, r)}", file=sys.stderr)
@@ -346,7 +349,9 @@ def _cmd_sweep(a) -> int:
   return 0
 
 
-def _ints(text, name):
+def _ints(text, name, none_ok=False):
+  if none_ok and text.strip().lower() == "none":   # no rows of this kind (an end-to-end-only run)
+    return []
   try:
     vals = [int(v) for v in text.split(",") if v.strip()]
   except ValueError:
@@ -365,9 +370,9 @@ def _cmd_bench(a) -> int:
     if b not in ("mjx", "planar"):
       raise _config_error(f"--backends: unknown backend {b!r}, one of mjx, planar")
   gpu = jax.default_backend() != "cpu"
-  sizes = _ints(a.batch_sizes, "batch-sizes") if a.batch_sizes else (
+  sizes = _ints(a.batch_sizes, "batch-sizes", none_ok=True) if a.batch_sizes else (
       [1024, 4096, 16384, 32768, 65536, 131072] if gpu else [64, 256])
-  lidar = _ints(a.lidar_batches, "lidar-batches") if a.lidar_batches else (
+  lidar = _ints(a.lidar_batches, "lidar-batches", none_ok=True) if a.lidar_batches else (
       [4096, 65536, 262144] if gpu else [256])
   base_eps = a.baseline_episodes if a.baseline_episodes is not None else (64 if gpu else 4)
   extra = {} if a.time_limit is None else {"env.time_limit": a.time_limit}
@@ -449,6 +454,7 @@ def entry() -> None:
   prompt exit)."""
   argv = sys.argv[1:]
   launch.start(argv)
+  launch.mark("main_at_s")
   launch.finish(main(argv))
 
 

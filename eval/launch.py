@@ -18,6 +18,10 @@ process down. Four of those are this module's:
   default batch takes at most half the device, evaluation.MEMORY_FRACTION),
   and the reservation, which took seconds of the start on a 141 GB card, is
   gone.
+- MuJoCo loads no OpenGL library (MUJOCO_GL=disable unless the
+  environment sets it): batchnav renders nothing with MuJoCo, and
+  `import mujoco` otherwise looks up and loads GLFW, 0.3 s of a warm
+  start on an H100 host (`-X importtime`, BENCHMARKS.md).
 - The programs the same command read last time (the program cache's
   hint) are compiled ahead in that thread too, from their exported
   modules: their executables load while batchnav imports, not after.
@@ -31,6 +35,16 @@ process down. Four of those are this module's:
 `eval.cli.entry` (the console script `batchnav`, and `python -m eval.cli`)
 calls `start`, then `eval.cli.main`, then `finish`; `eval.cli.main(argv)`,
 called in-process (tests, scripts), does none of it.
+
+Where the start goes is kept in MARKS (seconds since the process began, by
+process_age_s): when `start` handed the device to its thread, when that
+thread had the backend up and when it had compiled the hinted programs,
+and when `main` was called. An evaluation adds its own (evaluation.py) and
+writes them all to summary.json's `timing.marks`, so a slow start can be
+split without a profiler; with BATCHNAV_MARKS=1 in the environment, `finish`
+also prints every mark, those after the summary was written included (the
+evaluation's end, the results written, the exit), as one JSON line on
+stderr after MARKS_PREFIX (`batchnav bench --e2e-episodes` reads it).
 """
 from __future__ import annotations
 
@@ -60,6 +74,31 @@ def starts_device_early(argv, environ=None) -> bool:
   return bool(argv) and argv[0] in DEVICE_COMMANDS and one_process(argv, environ)
 
 
+MARKS: dict[str, float] = {}
+MARKS_PREFIX = "batchnav marks: "
+
+
+def process_age_s() -> float | None:
+  """Seconds since this process started (Linux's /proc, at the kernel's
+  clock tick; None elsewhere)."""
+  try:
+    with open("/proc/self/stat") as f:
+      start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
+    with open("/proc/uptime") as f:
+      uptime = float(f.read().split()[0])
+    return round(uptime - start_ticks / os.sysconf("SC_CLK_TCK"), 3)
+  except (OSError, ValueError, IndexError):
+    return None
+
+
+def mark(name: str) -> None:
+  """Records in MARKS that the process reached `name` now (the first time only)."""
+  if name not in MARKS:
+    age = process_age_s()
+    if age is not None:
+      MARKS[name] = age
+
+
 _STARTED: list = []   # the argv whose device start() started (finish() writes its programs' hint)
 
 
@@ -76,19 +115,24 @@ def _start_backend(programs) -> None:
     import numpy as np
     jax.devices()
     jax.block_until_ready(jax.jit(lambda x: x + 1)(np.zeros(8, np.float32)))
+    mark("backend_ready_at_s")
     from eval.pipeline import program_cache
     program_cache.preload(programs)
+    if programs:
+      mark("programs_preloaded_at_s")
   except Exception:   # noqa: BLE001 - the main thread meets the same error where it asks for a device
     pass
 
 
 def start(argv) -> threading.Thread | None:
   """Before batchnav imports: no up-front reservation of the device's memory
-  (unless XLA_PYTHON_CLIENT_PREALLOCATE is set), and for a one-process
+  (unless XLA_PYTHON_CLIENT_PREALLOCATE is set), no OpenGL for MuJoCo (unless
+  MUJOCO_GL is set), and for a one-process
   device command, the compilation cache set up (caches.enable_compile_cache, which
   imports JAX in this thread) and the backend started in a background
   thread. Returns that thread (None where nothing started)."""
   os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+  os.environ.setdefault("MUJOCO_GL", "disable")
   if not starts_device_early(argv):
     return None
   from eval.pipeline import caches, program_cache
@@ -98,6 +142,7 @@ def start(argv) -> threading.Thread | None:
   programs = program_cache.read_hint(argv)
   t = threading.Thread(target=_start_backend, args=(programs,), name="batchnav-device", daemon=True)
   t.start()
+  mark("device_thread_at_s")
   _STARTED[:] = [list(argv)]
   return t
 
@@ -110,6 +155,10 @@ def finish(rc: int) -> None:
   if rc == 0 and _STARTED and not multi:   # the programs it read, for the next identical command
     from eval.pipeline import program_cache
     program_cache.write_hint(_STARTED[0])
+  if os.environ.get("BATCHNAV_MARKS", "").strip() not in ("", "0"):
+    import json
+    mark("exit_at_s")
+    sys.stderr.write(MARKS_PREFIX + json.dumps(dict(sorted(MARKS.items(), key=lambda kv: kv[1]))) + "\n")
   for f in (sys.stdout, sys.stderr):
     try:
       f.flush()

@@ -22,6 +22,8 @@ def test_every_command_parses(part, tmp_path):
   assert cmds, part
   for name, limit, args in cmds:
     assert 0 < limit <= 600, name
+    while args[:1] == ["-X"]:   # an interpreter option (-X importtime) before the module
+      args = args[2:]
     if args[:2] == gpu_rows.BN:
       cli._parser().parse_args(args[2:])
     else:

@@ -1,6 +1,7 @@
 """The `batchnav` process (eval/launch.py): the device started beside the
 imports only for one process, the memory not reserved unless asked, and an
 exit that loses no output."""
+import json
 import os
 import subprocess
 import sys
@@ -31,13 +32,15 @@ def test_the_device_starts_early_only_for_one_process():
   assert launch.starts_device_early(["eval"], {"BATCHNAV_COORDINATOR": " "})   # blank: not set
 
 
-def test_memory_is_not_reserved_unless_the_environment_says(monkeypatch):
+def test_memory_is_not_reserved_nor_gl_loaded_unless_the_environment_says(monkeypatch):
   monkeypatch.delenv("XLA_PYTHON_CLIENT_PREALLOCATE", raising=False)
+  monkeypatch.delenv("MUJOCO_GL", raising=False)
   assert launch.start(["keys"]) is None
-  assert os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] == "false"
+  assert os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] == "false" and os.environ["MUJOCO_GL"] == "disable"
   monkeypatch.setenv("XLA_PYTHON_CLIENT_PREALLOCATE", "true")
+  monkeypatch.setenv("MUJOCO_GL", "egl")
   launch.start(["keys"])
-  assert os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] == "true"
+  assert os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] == "true" and os.environ["MUJOCO_GL"] == "egl"
 
 
 def test_the_prompt_exit_keeps_the_output_and_the_status(tmp_path):
@@ -50,6 +53,12 @@ def test_the_prompt_exit_keeps_the_output_and_the_status(tmp_path):
   lines = ok.stdout.strip().splitlines()
   assert any(ln.startswith("scenario.") for ln in lines) and lines[-1].strip().startswith("policy."), ok.stdout[-500:]
   bad = subprocess.run([sys.executable, "-m", "eval.cli", "eval", "--set", "policy.nope=1", "--num-episodes", "8"],
-                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+                       cwd=tmp_path, env=dict(env, BATCHNAV_MARKS="1"), capture_output=True, text=True, timeout=300)
   assert bad.returncode == 2
-  assert bad.stderr.strip().splitlines()[-1].startswith("batchnav: error: ") and "nope" in bad.stderr
+  err = bad.stderr.strip().splitlines()
+  assert err[-2].startswith("batchnav: error: ") and "nope" in bad.stderr
+  # BATCHNAV_MARKS: where the process went, as one JSON line after everything else it said
+  assert err[-1].startswith(launch.MARKS_PREFIX)
+  marks = json.loads(err[-1][len(launch.MARKS_PREFIX):])
+  assert list(marks) == sorted(marks, key=marks.get) and marks["main_at_s"] <= marks["exit_at_s"], marks
+  assert "device_thread_at_s" in marks and "run_episodes_at_s" not in marks   # refused before any evaluation

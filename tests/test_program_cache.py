@@ -202,6 +202,12 @@ def test_a_warm_eval_reads_every_program_and_writes_the_same_records(tmp_path):
   assert {p.name: p.stat().st_mtime_ns for p in (cache / "programs").iterdir() if p.is_file()} == kept
   summary = json.loads((tmp_path / "b" / "summary.json").read_text())
   assert summary["timing"]["first_rollout_at_s"] > 0
+  # where the warm start went, in the order the process reached each mark
+  marks = summary["timing"]["marks"]
+  assert list(marks) == sorted(marks, key=marks.get) and marks["first_rollout_at_s"] > 0
+  assert {"device_thread_at_s", "main_at_s", "backend_ready_at_s",   # (no hint: another --out)
+          "run_episodes_at_s", "programs_at_s"} <= set(marks), marks
+  assert marks["main_at_s"] <= marks["run_episodes_at_s"] <= marks["programs_at_s"] <= marks["first_rollout_at_s"]
   rec, _ = evaluation.run_episodes(spec_lib.resolve("clutter", "state_machine", None,
                                                     {"env.backend": "planar", "env.time_limit": "5"}),
                                    np.arange(2), 0)

@@ -16,6 +16,7 @@ control steps/s, measured side by side.
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import platform
 import time
@@ -23,6 +24,7 @@ import time
 import jax
 import numpy as np
 
+from eval import launch
 from eval.pipeline import spec as config_lib
 from eval.output import results
 from eval.pipeline import rollout
@@ -165,7 +167,7 @@ def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=(), r
   import sys
   import tempfile
   shutil.rmtree(cache_dir, ignore_errors=True)
-  env = dict(os.environ, BATCHNAV_COMPILE_CACHE=cache_dir)
+  env = dict(os.environ, BATCHNAV_COMPILE_CACHE=cache_dir, BATCHNAV_MARKS="1")
   env.pop("JAX_COMPILATION_CACHE_DIR", None)
   row = {"num_episodes": num_episodes, "backend": backend, "args": list(extra_args)}
   out = tempfile.mkdtemp(prefix="batchnav_e2e_")
@@ -178,14 +180,19 @@ def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=(), r
 
   def one(argv, e) -> dict:
     t0 = time.perf_counter()
-    subprocess.run(argv, env=e, check=True, capture_output=True)
+    p = subprocess.run(argv, env=e, check=True, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     s = results.read_json(os.path.join(out, "summary.json"))
+    marks = s["timing"].get("marks")
+    for line in p.stderr.splitlines():   # every mark, the exit's included (launch.finish)
+      if line.startswith(launch.MARKS_PREFIX):
+        marks = json.loads(line[len(launch.MARKS_PREFIX):])
     row["batch_size"] = s["timing"]["batch_size"]
     return {"wall_s": wall, "eval_s": s["timing"]["wall_s"],
             "control_steps_per_s": s["timing"]["episode_control_steps"] / wall,
             "phases_s": {k[:-2]: s["timing"].get(k) for k in evaluation.TIMING_PHASES},
-            "first_rollout_at_s": s["timing"].get("first_rollout_at_s")}   # since the process started
+            "first_rollout_at_s": s["timing"].get("first_rollout_at_s"),   # since the process started
+            "setup_s": s["timing"].get("setup_s"), "marks": marks}
 
   def keep(label, runs) -> None:
     mid = sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2]
@@ -345,6 +352,11 @@ def format_table(rep: dict) -> str:
     lines.append(f"batchnav eval --num-episodes {r['num_episodes']} ({r['backend']}, batch {r['batch_size']}): "
                  f"cold {r['cold_wall_s']:.1f} s, warm {r['warm_wall_s']:.1f} s wall; warm "
                  f"{r['warm_control_steps_per_s']:,.0f} control steps/s end to end{traced}{plain}")
+    if r.get("warm_marks"):   # where the warm command's start went (eval/launch.py's MARKS)
+      lines.append("  warm start, seconds since the process began: " + ", ".join(
+          f"{k[:-5] if k.endswith('_at_s') else k} {v:.2f}" for k, v in r["warm_marks"].items())
+          + f"; setup {_secs(r.get('warm_setup_s'))}, evaluation {r['warm_eval_s']:.2f} s, "
+          f"wall {r['warm_wall_s']:.2f} s")
   if rep["baseline"]:
     b = rep["baseline"]
     runs = b.get("runs")

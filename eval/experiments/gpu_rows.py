@@ -22,11 +22,17 @@ Parts (`--parts list` prints them with their commands):
   x2s  MJX rollouts at 4,096 and 32,768 worlds and `batchnav eval` of
        10,000 episodes end to end, cold and warm (issue targets: MJX
        >= 5 M control steps/s at 32k, eval <= 10 s warm / 30 s cold)
+  e    the end-to-end row of x2s alone (no rollout rows), with where its
+       warm start went (timing.marks), and a warm run under -X importtime
   x1s  planar rollouts to 131,072 worlds, the lidar to 262,144 worlds, the
        C MuJoCo baseline timed >= 10 s, median of 3; then the BARN-class
        lidar row (720 rays x 365 cylinders) on its own, its compile being long
   x0   part x2s again with env.contact_slots=0 (every obstacle slot, the
        default before 4 slots were)
+  pl   grid planning by passes against the Jacobi sweeps at 1,024 worlds
+       (BENCHMARKS.md lever 4b; the fallback is planning.relaxation("jacobi"))
+  ag   10,000 clutter episodes with 4 contact slots and with every slot, on
+       the same worlds, and `batchnav compare` of the two (docs/backends.md)
   h    docs/examples/host_controller.py at 4,096 worlds (docs/your_controller.md)
   mi   the map tile index at 1,024 worlds (docs/maps.md, "The tile index")
   b    BARN's 300 worlds x 100 for vfh, state_machine, potential_field,
@@ -79,10 +85,23 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
               ("bench_barn_lidar", 420, BN + [
                   "bench", "--backends", "planar", "--batch-sizes", "4096", "--lidar-batches", "4096",
                   "--barn-lidar", "--baseline-episodes", "0", "--out", o("bench_barn_lidar.json")])],
+      "e": [("bench_e2e", 300, BN + [
+          "bench", "--backends", "mjx", "--batch-sizes", "none", "--lidar-batches", "none",
+          "--baseline-episodes", "0", "--e2e-episodes", "10000", "--out", o("bench_e2e.json")]),
+            *((f"importtime_{i}", lim, ["-X", "importtime", *BN, "eval", "--num-episodes", "10000", "--no-plots",
+                                      "--quiet", "--overwrite", "--set", "env.backend=mjx", "--out", o("importtime")])
+              for i, lim in ((1, 120), (2, 60)))],
       "x0": [("bench_mjx_e2e_k0", 480, BN + [
           "bench", "--backends", "mjx", "--batch-sizes", "4096,32768", "--lidar-batches", "4096",
           "--baseline-episodes", "0", "--e2e-episodes", "10000", "--set", "env.contact_slots=0",
           "--out", o("bench_mjx_e2e_k0.json")])],
+      "pl": [("planning_passes", 300, ["-m", "eval.experiments.planning_cost", "--worlds", "1024",
+                                       "--repeats", "3", "--out", o("planning_passes_gpu.json")])],
+      "ag": [*((f"agree_k{k}", 240, BN + [
+          "eval", "--num-episodes", "10000", "--seed", "0", "--no-plots", "--quiet", "--set", "env.backend=mjx",
+          "--set", f"env.contact_slots={k}", "--out", o(f"agree_k{k}")]) for k in (4, 0)),
+             ("agree_compare", 60, BN + ["compare", o("agree_k4"), o("agree_k0"), "--allow-different",
+                                         "--out", o("agree_k4_k0.json")])],
       "h": [("host_policy_only", 120, ["docs/examples/host_controller.py", "--worlds", "4096", "--steps", "50",
                                        "--policy-only"]),
             ("host_loop", 180, ["docs/examples/host_controller.py", "--worlds", "4096", "--steps", "50"])],

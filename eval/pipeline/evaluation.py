@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import policies
+from eval import launch
 from eval.output import results
 from eval.output.results import versions
 from eval.pipeline import distributed, envs, program_cache, rollout
@@ -231,20 +232,6 @@ def config_hash(spec: config_lib.RunSpec) -> str:
   return hashlib.sha256(json.dumps(results.jsonable(spec.to_dict()), sort_keys=True).encode()).hexdigest()
 
 
-def process_age_s() -> float | None:
-  """Seconds since this process started (Linux's /proc; None elsewhere):
-  `timing.first_rollout_at_s`, when a command started computing, start-up,
-  imports and programs included."""
-  try:
-    with open("/proc/self/stat") as f:
-      start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
-    with open("/proc/uptime") as f:
-      uptime = float(f.read().split()[0])
-    return uptime - start_ticks / os.sysconf("SC_CLK_TCK")
-  except (OSError, ValueError, IndexError):
-    return None
-
-
 def _padded(idx, size):
   return np.concatenate([idx, idx[-1] + 1 + np.arange(size - len(idx))]) if len(idx) < size else idx
 
@@ -322,6 +309,8 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   this with the same arguments: each batch is split over the global mesh,
   each process runs its share, and every process returns the records of all
   the episodes (gathered at the end of each batch)."""
+  launch.mark("run_episodes_at_s")
+  t_setup = time.perf_counter()
   env, run, prelude, fns, rc = _programs(spec, solvable)
   episodes = np.asarray(episodes, np.int64)
   n = len(episodes)
@@ -368,6 +357,8 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
       return r.result(), c.result() if c is not None else None
 
   t0 = time.perf_counter()
+  setup = t0 - t_setup   # the environment (MJX's model on the device) and its functions, before any program
+  launch.mark("programs_at_s")
   limit = device_memory_limit()
   if limit and not batch_size:   # the default batch, measured against the device's memory before it runs
     # the solvability columns run at the same batch, after the rollout: the larger of the two programs counts
@@ -403,7 +394,8 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     keys, worlds, eps = args[1], args[4], args[5]
     tr = time.perf_counter()
     if b == 0:
-      first_rollout_at = process_age_s()
+      first_rollout_at = launch.process_age_s()
+      launch.mark("first_rollout_at_s")
     rec = jax.block_until_ready(program(*args))
     rec = distributed.gather(rec).columns()   # every process's rows, on every process
     phases["rollout_s"] += time.perf_counter() - tr
@@ -434,7 +426,8 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   phases["annotate_s"] = time.perf_counter() - ta
   wall = time.perf_counter() - t0
   timing = {"wall_s": wall, "first_batch_s": t_compile, "batch_size": bs, "num_batches": num_batches,
-            **phases, "first_rollout_at_s": first_rollout_at}
+            **phases, "first_rollout_at_s": first_rollout_at, "setup_s": setup,
+            "marks": dict(sorted(launch.MARKS.items(), key=lambda kv: kv[1]))}
   return rec, timing
 
 

@@ -65,30 +65,34 @@ def summarize(rec: dict, seed: int, bootstrap: int = 2000) -> dict:
   # gathers and means release the GIL) with the same results as one after another.
   jobs = [(np.asarray(rec[col], np.float64)[masks[which]], seed * 1000 + j) for j, (col, which) in
           enumerate(table.values())]
+  # SPL over the solvable worlds and the escape time over the escapes join the same batch
+  solv = np.asarray(rec["solvable"], bool) if "solvable" in rec else None
+  if solv is not None:
+    jobs.append((np.asarray(rec["spl"], np.float64)[valid & solv], seed * 1000 + 98))
+  trap = np.asarray(rec.get("has_trap", np.zeros(n, bool)), bool) & valid
+  esc = np.asarray(rec["escaped"], bool) & trap if trap.any() else None
+  if esc is not None:
+    jobs.append((np.asarray(rec["escape_time_s"], np.float64)[esc], seed * 1000 + 99))
   done = _bootstraps(jobs, bootstrap)
   metrics = {name: {"mean": b["mean"], "ci95": b["ci95"], "n": b["n"], "over": which}
              for (name, (_, which)), b in zip(table.items(), done)}
+  extra = iter(done[len(table):])
   out = {"num_episodes": n, "valid_episodes": n_valid, "outcomes": outcomes, "metrics": metrics,
          "denominators": "numerical_failure over all episodes; other outcomes and all means over "
                          "valid (finite) episodes; time_to_goal_s over successes"}
-  if "solvable" in rec:
-    solv = np.asarray(rec["solvable"], bool)
+  if solv is not None:
     succ = outcome == SUCCESS
     out["solvable"] = {**statistics.rate_summary(int((solv & valid).sum()), n_valid),
                        "denominator": n_valid}
     out["success_given_solvable"] = {
         **statistics.rate_summary(int((succ & solv).sum()), int((solv & valid).sum())),
         "denominator": int((solv & valid).sum())}
-    spl = np.asarray(rec["spl"], np.float64)[valid & solv]
-    b = statistics.bootstrap_mean_ci(spl, seed=seed * 1000 + 98, num_resamples=bootstrap)
+    b = next(extra)
     out["metrics"]["spl"] = {"mean": b["mean"], "ci95": b["ci95"], "n": b["n"], "over": "solvable"}
-  trap = np.asarray(rec.get("has_trap", np.zeros(n, bool)), bool) & valid
-  if trap.any():
-    esc = np.asarray(rec["escaped"], bool) & trap
+  if esc is not None:
     out["escape"] = {**statistics.rate_summary(int(esc.sum()), int(trap.sum())),
                      "denominator": int(trap.sum())}
-    et = np.asarray(rec["escape_time_s"], np.float64)[esc]
-    b = statistics.bootstrap_mean_ci(et, seed=seed * 1000 + 99, num_resamples=bootstrap)
+    b = next(extra)
     out["metrics"]["escape_time_s"] = {"mean": b["mean"], "ci95": b["ci95"], "n": b["n"],
                                        "over": "escaped"}
   return out
