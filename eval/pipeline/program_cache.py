@@ -258,13 +258,17 @@ def _note(path: str) -> None:
       _USED.append(path)
 
 
+# BATCHNAV_ settings that only change what a process reports, not what it compiles
+REPORT_ONLY_ENV = ("BATCHNAV_MARKS",)
+
+
 def hint_path(argv) -> str | None:
   """Where the kept programs a command read last time are listed: keyed on
-  its arguments, the working directory, the BATCHNAV_ settings and
-  batchnav's sources. None where programs are not kept."""
+  its arguments, the working directory, the BATCHNAV_ settings (but
+  REPORT_ONLY_ENV) and batchnav's sources. None where programs are not kept."""
   if _DIR[0] is None:
     return None
-  env = sorted((k, v) for k, v in os.environ.items() if k.startswith("BATCHNAV_"))
+  env = sorted((k, v) for k, v in os.environ.items() if k.startswith("BATCHNAV_") and k not in REPORT_ONLY_ENV)
   ident = {"argv": list(argv), "cwd": os.path.realpath(os.getcwd()), "env": env, "source": source_digest()}
   return os.path.join(_DIR[0], "hints", hashlib.sha256(json.dumps(ident).encode()).hexdigest() + ".json")
 
