@@ -240,7 +240,7 @@ def _cmd_eval(a) -> int:
   r = evaluation.evaluate(spec=spec, num_episodes=a.num_episodes, seed=a.seed,
                           batch_size=a.batch_size, progress=_progress(a),
                           figures=0 if a.no_plots or not lead else evaluation.FIGURE_EPISODES)
-  launch.mark("evaluated_at_s")
+  launch.marks.mark("evaluated_at_s")
   if not lead:
     return 0
   from eval.output import result_plots as plotting
@@ -258,7 +258,7 @@ def _cmd_eval(a) -> int:
     paths = plotting.plot_results(out, r.summary, r.episodes, trajectories=not a.no_plots,
                                   figures=r.figures)
     saved.result()
-  launch.mark("written_at_s")
+  launch.marks.mark("written_at_s")
   if a.save_trajectories:
     from eval.output import trajectories
     print(f"wrote {trajectories.save(out, r)}", file=sys.stderr)
@@ -454,7 +454,7 @@ def entry() -> None:
   prompt exit)."""
   argv = sys.argv[1:]
   launch.start(argv)
-  launch.mark("main_at_s")
+  launch.marks.mark("main_at_s")
   launch.finish(main(argv))
 
 

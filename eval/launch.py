@@ -36,21 +36,22 @@ process down. Four of those are this module's:
 calls `start`, then `eval.cli.main`, then `finish`; `eval.cli.main(argv)`,
 called in-process (tests, scripts), does none of it.
 
-Where the start goes is kept in MARKS (seconds since the process began, by
-process_age_s): when `start` handed the device to its thread, when that
-thread had the backend up and when it had compiled the hinted programs,
-and when `main` was called. An evaluation adds its own (evaluation.py) and
-writes them all to summary.json's `timing.marks`, so a slow start can be
-split without a profiler; with BATCHNAV_MARKS=1 in the environment, `finish`
-also prints every mark, those after the summary was written included (the
-evaluation's end, the results written, the exit), as one JSON line on
-stderr after MARKS_PREFIX (`batchnav bench --e2e-episodes` reads it).
+Where the start goes is kept in eval/pipeline/marks.py's MARKS: when
+`start` handed the device to its thread, when that thread had the backend
+up and when it had compiled the hinted programs, and when `main` was
+called; an evaluation adds its own. With BATCHNAV_MARKS=1 in the
+environment, `finish` prints every mark, those after the summary was
+written included (the evaluation's end, the results written, the exit), as
+one JSON line on stderr (`batchnav bench --e2e-episodes` reads it).
 """
 from __future__ import annotations
 
 import os
 import sys
 import threading
+
+from eval.pipeline import marks
+from eval.pipeline.marks import mark
 
 # Commands that always run programs on the device: worth starting it early.
 DEVICE_COMMANDS = ("eval", "sweep", "bench", "tune", "leaderboard", "train", "arm")
@@ -72,31 +73,6 @@ def one_process(argv, environ=None) -> bool:
 def starts_device_early(argv, environ=None) -> bool:
   """Whether `start(argv)` starts the device beside the imports."""
   return bool(argv) and argv[0] in DEVICE_COMMANDS and one_process(argv, environ)
-
-
-MARKS: dict[str, float] = {}
-MARKS_PREFIX = "batchnav marks: "
-
-
-def process_age_s() -> float | None:
-  """Seconds since this process started (Linux's /proc, at the kernel's
-  clock tick; None elsewhere)."""
-  try:
-    with open("/proc/self/stat") as f:
-      start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
-    with open("/proc/uptime") as f:
-      uptime = float(f.read().split()[0])
-    return round(uptime - start_ticks / os.sysconf("SC_CLK_TCK"), 3)
-  except (OSError, ValueError, IndexError):
-    return None
-
-
-def mark(name: str) -> None:
-  """Records in MARKS that the process reached `name` now (the first time only)."""
-  if name not in MARKS:
-    age = process_age_s()
-    if age is not None:
-      MARKS[name] = age
 
 
 _STARTED: list = []   # the argv whose device start() started (finish() writes its programs' hint)
@@ -156,9 +132,8 @@ def finish(rc: int) -> None:
     from eval.pipeline import program_cache
     program_cache.write_hint(_STARTED[0])
   if os.environ.get("BATCHNAV_MARKS", "").strip() not in ("", "0"):
-    import json
     mark("exit_at_s")
-    sys.stderr.write(MARKS_PREFIX + json.dumps(dict(sorted(MARKS.items(), key=lambda kv: kv[1]))) + "\n")
+    sys.stderr.write(marks.line() + "\n")
   for f in (sys.stdout, sys.stderr):
     try:
       f.flush()

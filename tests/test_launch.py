@@ -58,7 +58,7 @@ def test_the_prompt_exit_keeps_the_output_and_the_status(tmp_path):
   err = bad.stderr.strip().splitlines()
   assert err[-2].startswith("batchnav: error: ") and "nope" in bad.stderr
   # BATCHNAV_MARKS: where the process went, as one JSON line after everything else it said
-  assert err[-1].startswith(launch.MARKS_PREFIX)
-  marks = json.loads(err[-1][len(launch.MARKS_PREFIX):])
+  assert err[-1].startswith(launch.marks.MARKS_PREFIX)
+  marks = json.loads(err[-1][len(launch.marks.MARKS_PREFIX):])
   assert list(marks) == sorted(marks, key=marks.get) and marks["main_at_s"] <= marks["exit_at_s"], marks
   assert "device_thread_at_s" in marks and "run_episodes_at_s" not in marks   # refused before any evaluation

@@ -24,11 +24,10 @@ import time
 import jax
 import numpy as np
 
-from eval import launch
 from eval.pipeline import spec as config_lib
 from eval.output import results
 from eval.pipeline import rollout
-from eval.pipeline import envs, evaluation
+from eval.pipeline import envs, evaluation, marks as marks_lib
 from eval.pipeline.envs import env_for
 from mjx_env import sensors
 
@@ -185,8 +184,8 @@ def end_to_end(num_episodes: int, backend: str, cache_dir: str, extra_args=(), r
     s = results.read_json(os.path.join(out, "summary.json"))
     marks = s["timing"].get("marks")
     for line in p.stderr.splitlines():   # every mark, the exit's included (launch.finish)
-      if line.startswith(launch.MARKS_PREFIX):
-        marks = json.loads(line[len(launch.MARKS_PREFIX):])
+      if line.startswith(marks_lib.MARKS_PREFIX):
+        marks = json.loads(line[len(marks_lib.MARKS_PREFIX):])
     row["batch_size"] = s["timing"]["batch_size"]
     return {"wall_s": wall, "eval_s": s["timing"]["wall_s"],
             "control_steps_per_s": s["timing"]["episode_control_steps"] / wall,

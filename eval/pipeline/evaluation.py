@@ -19,10 +19,9 @@ import jax.numpy as jnp
 import numpy as np
 
 import policies
-from eval import launch
 from eval.output import results
 from eval.output.results import versions
-from eval.pipeline import distributed, envs, program_cache, rollout
+from eval.pipeline import distributed, envs, marks, program_cache, rollout
 from eval.pipeline import spec as config_lib
 from eval.stats import metrics
 from mjx_env import planning as solvability
@@ -309,7 +308,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   this with the same arguments: each batch is split over the global mesh,
   each process runs its share, and every process returns the records of all
   the episodes (gathered at the end of each batch)."""
-  launch.mark("run_episodes_at_s")
+  marks.mark("run_episodes_at_s")
   t_setup = time.perf_counter()
   env, run, prelude, fns, rc = _programs(spec, solvable)
   episodes = np.asarray(episodes, np.int64)
@@ -358,7 +357,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
 
   t0 = time.perf_counter()
   setup = t0 - t_setup   # the environment (MJX's model on the device) and its functions, before any program
-  launch.mark("programs_at_s")
+  marks.mark("programs_at_s")
   limit = device_memory_limit()
   if limit and not batch_size:   # the default batch, measured against the device's memory before it runs
     # the solvability columns run at the same batch, after the rollout: the larger of the two programs counts
@@ -394,8 +393,8 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
     keys, worlds, eps = args[1], args[4], args[5]
     tr = time.perf_counter()
     if b == 0:
-      first_rollout_at = launch.process_age_s()
-      launch.mark("first_rollout_at_s")
+      first_rollout_at = marks.process_age_s()
+      marks.mark("first_rollout_at_s")
     rec = jax.block_until_ready(program(*args))
     rec = distributed.gather(rec).columns()   # every process's rows, on every process
     phases["rollout_s"] += time.perf_counter() - tr
@@ -427,7 +426,7 @@ def run_episodes(spec: config_lib.RunSpec, episodes: np.ndarray, seed: int,
   wall = time.perf_counter() - t0
   timing = {"wall_s": wall, "first_batch_s": t_compile, "batch_size": bs, "num_batches": num_batches,
             **phases, "first_rollout_at_s": first_rollout_at, "setup_s": setup,
-            "marks": dict(sorted(launch.MARKS.items(), key=lambda kv: kv[1]))}
+            "marks": marks.ordered()}
   return rec, timing
 
 
