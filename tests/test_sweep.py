@@ -168,9 +168,12 @@ def test_kill_and_resume(tmp_path):
   saying the same command resumes it, exit status 130, no traceback.
   A run spends ~10 s starting (imports, programs read from the cache) and
   ~0.06 s a cell here, so a kill timed from the launch would land in the
-  start-up; it is timed from the run's last written cell instead."""
+  start-up; it is timed from the run's last written cell instead. Twelve
+  cells: on a loaded machine the test may see a written cell late, and a
+  run that had finished every cell by then ended before its Ctrl-C (once
+  with six cells, on 2 cores beside the rest of the suite)."""
   env = dict(os.environ, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")  # cache dir: conftest
-  args = ["sweep", "--grid", "r_safe=0.3,0.45,0.6", "--grid", "beta=0,0.4", "--num-episodes", str(N),
+  args = ["sweep", "--grid", "r_safe=0.3,0.45,0.6", "--grid", "beta=0,0.2,0.4,0.6", "--num-episodes", str(N),
           "--seed", "9", "--set", SHORT[0], "--set", SHORT[1], "--max-worlds", str(N), "--no-plots", "--quiet"]
   argv = [sys.executable, "-m", "eval.cli", *args]
   ref = str(tmp_path / "ref")
@@ -178,9 +181,10 @@ def test_kill_and_resume(tmp_path):
   out = str(tmp_path / "killed")
   rng = random.Random(0)
   done = []
+  CELLS = 12
 
   def written() -> int:
-    return sum(sweep.cell_done(out, i) for i in range(6))
+    return sum(sweep.cell_done(out, i) for i in range(CELLS))
 
   for sig in (signal.SIGKILL, signal.SIGINT):
     before = written()
@@ -198,7 +202,7 @@ def test_kill_and_resume(tmp_path):
       assert p.returncode == 130 and "Traceback" not in err, err
       assert err.strip().splitlines()[-1] == "batchnav: interrupted (the same command resumes it)", err
     done.append(written())
-  assert 1 <= done[0] < done[1] < 6   # the resumed run went on; cells were left for the last
+  assert 1 <= done[0] < done[1] < CELLS   # the resumed run went on; cells were left for the last
   assert not os.path.exists(os.path.join(out, "sweep.json"))
   # The resume that finishes it runs here, on the reference's compiled program:
   # what it reads of the killed runs is on disk.
@@ -212,7 +216,7 @@ def test_kill_and_resume(tmp_path):
       np.testing.assert_array_equal(x, y)
     else:
       assert list(x) == list(y), k
-  assert len(b["cell"]) == 6 * N and sorted(set(b["cell"])) == list(range(6))
+  assert len(b["cell"]) == CELLS * N and sorted(set(b["cell"])) == list(range(CELLS))
   leftovers = [f for _, _, fs in os.walk(out) for f in fs if f.endswith(".tmp")]
   # A kill mid-write may leave a temporary file behind; it is never read.
   assert all(f.startswith(".") for f in leftovers)
