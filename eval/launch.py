@@ -3,7 +3,7 @@
 A warm `batchnav eval` of 10,000 episodes on one GPU is mostly fixed cost
 (BENCHMARKS.md, "Warm starts"): importing batchnav, starting the device,
 loading the programs, and after the results are written, tearing the
-process down. Four of those are this module's:
+process down. What this module does about them:
 
 - The device starts while batchnav imports. JAX's backend initialization
   (the CUDA context, the device's allocator) runs in native code that
