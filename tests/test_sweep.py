@@ -169,13 +169,16 @@ def test_kill_and_resume(tmp_path):
   A run spends ~10 s starting (imports, programs read from the cache) and
   ~0.06 s a cell here, so a kill timed from the launch would land in the
   start-up; it is timed from the run's last written cell instead. Twelve
-  cells: on a loaded machine the test may see a written cell late, and a
-  run that had finished every cell by then ended before its Ctrl-C (once
-  with six cells, on 2 cores beside the rest of the suite)."""
+  cells leave room on a loaded machine that sees a written cell late.
+  The child restores Python's Ctrl-C handler first: a suite started as a
+  background job of a shell inherits SIGINT ignored, and Python leaves an
+  ignored SIGINT ignored, so the Ctrl-C would never reach the run (as a
+  shell's background job should not see the terminal's Ctrl-C either)."""
   env = dict(os.environ, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")  # cache dir: conftest
   args = ["sweep", "--grid", "r_safe=0.3,0.45,0.6", "--grid", "beta=0,0.2,0.4,0.6", "--num-episodes", str(N),
           "--seed", "9", "--set", SHORT[0], "--set", SHORT[1], "--max-worlds", str(N), "--no-plots", "--quiet"]
-  argv = [sys.executable, "-m", "eval.cli", *args]
+  argv = [sys.executable, "-c", "import signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
+          "from eval.cli import entry; entry()", *args]
   ref = str(tmp_path / "ref")
   assert cli.main(args + ["--out", ref]) == 0   # in this process: compiles and fills the cache
   out = str(tmp_path / "killed")
