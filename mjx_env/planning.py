@@ -26,6 +26,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+from jax import custom_batching
 
 from mjx_env import world as world_lib
 from mjx_env.world import World
@@ -42,6 +43,9 @@ PLAN_CELL = 0.05   # [m] grid of the global plan and of solvability
 # The older forms are the baselines eval/experiments/planning_cost.py times.
 RELAXATIONS = ("sweeps", "jacobi", "roll")
 RELAXATION = "sweeps"
+# Whether _grid uses a caller's pillar window (False: every cell against
+# every pillar, the test before the window; the same free cells).
+PILLAR_WINDOWS = True
 
 
 @contextlib.contextmanager
@@ -57,6 +61,20 @@ def relaxation(form: str):
     yield
   finally:
     RELAXATION = old
+
+
+@contextlib.contextmanager
+def pillar_windows(on: bool):
+  """Programs traced inside test the free cells with the callers' pillar
+  windows (on, the default) or every cell against every pillar (off); the
+  same values. As with `relaxation`, clear jax's caches before tracing a
+  function again here."""
+  global PILLAR_WINDOWS
+  old, PILLAR_WINDOWS = PILLAR_WINDOWS, bool(on)
+  try:
+    yield
+  finally:
+    PILLAR_WINDOWS = old
 
 
 def arena_extent(scenario_config):
@@ -75,20 +93,89 @@ def grid_shape(length: float, width: float, cell: float, pad: float = 0.2):
   return nx, ny
 
 
-def _grid(world: World, radius: float, nx: int, ny: int, cell: float):
-  """Cell centres (nx, ny, 2), free cells and goal cells of the centred grid."""
+def _grid(world: World, radius: float, nx: int, ny: int, cell: float,
+          pillar_window: int | None = None):
+  """Cell centres (nx, ny, 2), free cells and goal cells of the centred grid.
+
+  A cell is free when its footprint clears every obstacle:
+  `world.clearance(world, centre, radius) > 0`. With `pillar_window` (an int
+  w, static) the pillars are tested only against the (2w+1)^2 cells around
+  each (_pillar_blocked), where the free cells are bitwise the same while
+  every valid pillar's radius + `radius` is at most (w + 1/4) * cell; a
+  world with a larger one is computed as without the window."""
   xs = (jnp.arange(nx) - (nx - 1) / 2) * cell
   ys = (jnp.arange(ny) - (ny - 1) / 2) * cell
   pts = jnp.stack(jnp.meshgrid(xs, ys, indexing="ij"), -1)          # (nx, ny, 2)
   flat = pts.reshape(-1, 2)
+  goal = jax.vmap(lambda p: world_lib.goal_reached(world, p))(flat).reshape(nx, ny)
+  if pillar_window is None or not PILLAR_WINDOWS:
+    return pts, _free_everywhere(world, radius, pts), goal
+  no_pillars = world.replace(pillar_pos=world.pillar_pos[:0], pillar_radius=world.pillar_radius[:0],
+                             pillar_valid=world.pillar_valid[:0])
+  free = ~_pillar_blocked(world, radius, xs, ys, cell, pillar_window)
+  if world.box_pos.shape[0]:
+    free = free & _free_everywhere(no_pillars, radius, pts)
+  wide = jnp.any(world.pillar_valid & (world.pillar_radius + radius > (pillar_window + 0.25) * cell))
+  return pts, _everywhere_where_wide(wide, free, world, jnp.asarray(radius, pts.dtype), pts), goal
+
+
+@custom_batching.custom_vmap
+def _everywhere_where_wide(wide, free, world, radius, pts):
+  """`free` where the window sufficed, the whole test where a pillar
+  reaches beyond it (wide). Under vmap the whole test runs for the batch
+  only when some world needs it (a cond on any(wide)): as a select, the
+  form jax gives a batched cond, it would run always. (A while loop with
+  the batched predicate runs lazily too, but XLA hoists the test out of
+  it as loop-invariant.) Under a second vmap the outer one makes that cond
+  a select again: the same values, the whole test's time."""
+  return jax.lax.cond(wide, lambda: _free_everywhere(world, radius, pts), lambda: free)
+
+
+@_everywhere_where_wide.def_vmap
+def _everywhere_where_wide_batched(axis_size, in_batched, wide, free, world, radius, pts):
+  wide_b, free_b, world_b, radius_b, pts_b = in_batched
+  axes = (jax.tree.map(lambda b: 0 if b else None, world_b), 0 if radius_b else None, 0 if pts_b else None)
+  if not free_b:
+    free = jnp.broadcast_to(free, (axis_size,) + free.shape)
+  whole = lambda: jax.vmap(_free_everywhere, in_axes=axes, axis_size=axis_size)(world, radius, pts)
+  return jax.lax.cond(jnp.any(wide) if wide_b else wide, whole, lambda: free), True
+
+
+def _free_everywhere(world: World, radius, pts):
+  """(nx, ny) bool: clearance > 0 at every cell centre, against every obstacle."""
   # one row of cells at a time: vmapped over every cell at once, the cell x
   # obstacle distances are materialized (BARN's 26k cells x 365 pillars,
   # 39 MB a world), which a batch of thousands of worlds cannot hold
   row = jax.vmap(lambda p: world_lib.clearance(world, p, radius))
-  clear = jax.lax.map(row, pts)
-  free = clear > 0.0
-  goal = jax.vmap(lambda p: world_lib.goal_reached(world, p))(flat).reshape(nx, ny)
-  return pts, free, goal
+  return jax.lax.map(row, pts) > 0.0
+
+
+def _pillar_blocked(world: World, radius, xs, ys, cell: float, w: int):
+  """(nx, ny) bool: the cells within w cells (either axis) of a valid
+  pillar's cell whose footprint overlaps that pillar, by the same float test
+  as world.clearance: min_k d_k - radius > 0 holds exactly when every
+  d_k > radius (a float difference is positive exactly when a > b), d_k the
+  footprint centre's distance to pillar k's surface (geometry.dist_circles).
+  A cell outside every window lies more than (w + 0.4) * cell from each
+  pillar's centre (its index at least w + 1 from the centre's rounded one),
+  so no pillar with radius + `radius` <= (w + 1/4) * cell blocks it. Work
+  per world: pillars x (2w+1)^2 cells, not pillars x cells (BARN with the
+  Jackal, w = 5: 365 x 121 against 365 x 26,696), scattered into the grid."""
+  nx, ny = xs.shape[0], ys.shape[0]
+  pos = world.pillar_pos
+  off = jnp.arange(-w, w + 1)
+  ic = jnp.round(pos[:, 0] / cell + (nx - 1) / 2).astype(jnp.int32)
+  jc = jnp.round(pos[:, 1] / cell + (ny - 1) / 2).astype(jnp.int32)
+  i = jnp.broadcast_to(ic[:, None, None] + off[None, :, None], (pos.shape[0], 2 * w + 1, 2 * w + 1))
+  j = jnp.broadcast_to(jc[:, None, None] + off[None, None, :], i.shape)
+  p = jnp.stack([xs[jnp.clip(i, 0, nx - 1)], ys[jnp.clip(j, 0, ny - 1)]], -1)   # (P, 2w+1, 2w+1, 2)
+  d = jnp.linalg.norm(p - pos[:, None, None, :], axis=-1) - world.pillar_radius[:, None, None]
+  hit = (d <= radius) & world.pillar_valid[:, None, None]
+  # out-of-grid window cells are dropped (a negative index moved past the
+  # end first: indexing would count it from the end); a miss adds nothing
+  i, j = jnp.where(i < 0, nx, i), jnp.where(j < 0, ny, j)
+  blocked = jnp.zeros((nx, ny), jnp.int32).at[i, j].max(hit.astype(jnp.int32), mode="drop")
+  return blocked > 0
 
 
 def _cell_of(p, nx: int, ny: int, cell: float):
@@ -222,12 +309,15 @@ def _passes_to_convergence(d0, free, cell: float):
   return _until_unchanged(round_, jnp.where(free, d0, INF), free.size)
 
 
-@functools.partial(jax.jit, static_argnames=("nx", "ny", "cell"))
-def shortest_path(world: World, radius: float, nx: int, ny: int, cell: float):
+@functools.partial(jax.jit, static_argnames=("nx", "ny", "cell", "pillar_window"))
+def shortest_path(world: World, radius: float, nx: int, ny: int, cell: float,
+                  pillar_window: int | None = None):
   """Returns (solvable (), shortest path length () [m], +inf if unsolvable).
 
-  The grid (nx, ny) is centred on the origin with spacing `cell`."""
-  pts, free, goal = _grid(world, radius, nx, ny, cell)
+  The grid (nx, ny) is centred on the origin with spacing `cell`.
+  `pillar_window`: _grid's (the same result, less work where pillars are
+  small and many)."""
+  pts, free, goal = _grid(world, radius, nx, ny, cell, pillar_window)
   s = world.start[:2]
   si, sj = _cell_of(s, nx, ny, cell)
   d0 = jnp.full((nx, ny), INF).at[si, sj].set(jnp.linalg.norm(pts[si, sj] - s))

@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_env import mjcf, robots, sensors, world as world_lib
+from mjx_env import mjcf, planning, robots, sensors, world as world_lib
 from mjx_env.scenarios import SCENARIOS, barn
 from mjx_env.struct import ConfigError
 from mujoco_rays import mj_ranges
@@ -240,6 +240,12 @@ def test_shortest_path_disc():
   assert ok[0] and not ok[1] and np.isinf(length[1])
   # Between the straight line to the goal disc (9 m) and BARN's reference path (13.59 m).
   assert 9.0 < length[0] < barn.path_length(0), length[0]
+  # Each cylinder against the cells within its reach (the pillar window) or
+  # against every cell: the same bits.
+  with planning.pillar_windows(False):
+    every = jax.jit(jax.vmap(lambda x: barn.shortest_path(cfg, x, JACKAL.radius)))(ws)
+  np.testing.assert_array_equal(np.asarray(every[0]), ok)
+  np.testing.assert_array_equal(np.asarray(every[1]), length)
 
 
 def test_shortest_path_rect_on_open_field():

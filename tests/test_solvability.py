@@ -123,3 +123,53 @@ def test_relaxation_stops_at_the_target_with_the_converged_distances():
     part = np.asarray(field(d0, jnp.asarray(corridor), cell=0.05, target=target))
     assert abs(part[10, 1] - 0.5) < 1e-6
     assert np.isinf(part[100, 1])
+
+
+def _pillar_worlds():
+  """Worlds for the pillar window: pillars on cell centres and half-cells
+  (distances that tie with the footprint's radius in exact arithmetic),
+  random ones, some invalid, one box wall, and a world whose last pillar
+  reaches beyond the window (the whole test for the batch). One world has
+  no walls and a pillar in the grid's corner."""
+  rng = np.random.default_rng(5)
+  worlds = []
+  for k in range(4):
+    base = _arena()
+    grid = np.stack(np.meshgrid(np.arange(-1.5, 1.6, 0.25), np.arange(-0.75, 0.8, 0.25)), -1).reshape(-1, 2)
+    pos = np.concatenate([grid + 0.025 * (k % 2), rng.uniform([-2.1, -1.1], [2.1, 1.1], (20, 2))])
+    rad = np.concatenate([np.full(len(grid), 0.05 * (1 + k % 2)), rng.uniform(0.01, 0.1, 20)])
+    valid = rng.random(len(pos)) > 0.2
+    if k == 2:          # no walls, a pillar at the grid's corner: windows past its first row and column
+      base = base.replace(box_valid=jnp.zeros_like(base.box_valid))
+      pos[-1], valid[-1] = (-2.17, -1.17), True
+    if k == 3:
+      rad[-1], valid[-1] = 0.6, True          # reaches past a 4-cell window with R
+    w = world_lib.empty(6, len(pos)).replace(
+        box_pos=base.box_pos, box_pos_to=base.box_pos_to, box_half=base.box_half, box_valid=base.box_valid,
+        pillar_pos=jnp.asarray(pos, jnp.float32), pillar_radius=jnp.asarray(rad, jnp.float32),
+        pillar_valid=jnp.asarray(valid), start=base.start, goal=base.goal, goal_radius=base.goal_radius)
+    worlds.append(world_lib.park(w))
+  return worlds
+
+
+def test_pillar_window_gives_the_same_free_cells():
+  """planning._grid with a pillar window: every cell's free flag bitwise
+  that of the whole test, alone and in batches (with and without a world
+  that needs the whole test), and the shortest path the same."""
+  import jax
+  ws = _pillar_worlds()
+  radius = 0.1                       # 0.1 + 0.1 <= 4 cells of 0.05 m: the window suffices but for world 3
+  whole = jax.jit(jax.vmap(lambda w: solvability._grid(w, radius, NX, NY, 0.05)[1]))
+  windowed = jax.jit(jax.vmap(lambda w: solvability._grid(w, radius, NX, NY, 0.05, 4)[1]))
+  batch = jax.tree.map(lambda *a: jnp.stack(a), *ws)
+  narrow = jax.tree.map(lambda *a: jnp.stack(a), *ws[:3], ws[0])
+  for b in (batch, narrow):
+    np.testing.assert_array_equal(np.asarray(windowed(b)), np.asarray(whole(b)))
+  ref = np.asarray(whole(batch))
+  assert 0.3 < 1 - ref[:3].mean() < 0.95            # a field with both kinds of cell
+  one = jax.jit(lambda w: solvability._grid(w, radius, NX, NY, 0.05, 4)[1])   # not batched: a plain cond
+  for k in (0, 3):
+    np.testing.assert_array_equal(np.asarray(one(ws[k])), ref[k])
+  with solvability.pillar_windows(False):            # the switch planning_cost times (a fresh trace)
+    off = jax.jit(jax.vmap(lambda w: solvability._grid(w, radius, NX, NY, 0.05, 4)[1]))
+    np.testing.assert_array_equal(np.asarray(off(batch)), ref)

@@ -6,9 +6,14 @@ Gauss-Seidel passes ("sweeps", the current form) against the Jacobi sweeps
 stopped at the target ("jacobi", the form before them); `--baseline roll
 --against jacobi` is the comparison of the form before 8d6d6bf (Jacobi to
 convergence, shifts by roll and overwrite) with the Jacobi stop.
+`--lever pillar_window` compares instead the free-cell test of every cell
+against every pillar (the baseline) with the pillar windows (BARN's
+solvability: each cylinder against the cells within its reach), both
+relaxing by --against.
 
   .venv/bin/python -m eval.experiments.planning_cost [--worlds 16] [--repeats 3]
-      [--baseline jacobi] [--against sweeps] [--out FILE.json]
+      [--baseline jacobi] [--against sweeps] [--lever relaxation|pillar_window]
+      [--out FILE.json]
 
 One row per (scenario, program): milliseconds per batch of --worlds worlds
 (median of --repeats timed calls after a compile-and-warm-up call) for both
@@ -18,6 +23,7 @@ ratio, and whether every output is bitwise the same.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import statistics
 import sys
@@ -70,8 +76,23 @@ def _time(fn, args, repeats: int):
   return 1e3 * statistics.median(times), _fingerprint(out)
 
 
-def run(worlds: int, repeats: int, baseline: str = "jacobi", against: str = "sweeps") -> list[dict]:
+def _forms(lever: str, baseline: str, against: str):
+  """{form: context manager factory} of the two forms timed."""
+  if lever == "pillar_window":
+    def form(on):
+      @contextlib.contextmanager
+      def both():
+        with planning.relaxation(against), planning.pillar_windows(on):
+          yield
+      return both
+    return {"previous": form(False), "current": form(True)}
+  return {"previous": lambda: planning.relaxation(baseline), "current": lambda: planning.relaxation(against)}
+
+
+def run(worlds: int, repeats: int, baseline: str = "jacobi", against: str = "sweeps",
+        lever: str = "relaxation") -> list[dict]:
   rows = []
+  forms = _forms(lever, baseline, against)
   for label, scenario, policy, sets, names in CASES:
     spec = config_lib.resolve(scenario, policy, None, list(sets) + ["env.backend=planar"])
     eps = np.arange(worlds)
@@ -82,14 +103,15 @@ def run(worlds: int, repeats: int, baseline: str = "jacobi", against: str = "swe
     for form in ("previous", "current"):
       jax.clear_caches()            # each form traces (and compiles) its own programs
       progs = _programs(spec)
-      with planning.relaxation(baseline if form == "previous" else against):
+      with forms[form]():
         for name in names:
           fn = progs[name]
           timed[(name, form)] = _time(jax.jit(fn), (w, keys, eps_j), repeats)
     for name in dict.fromkeys(n for n, _ in timed):
       full, fast = timed[(name, "previous")], timed[(name, "current")]
-      rows.append({"case": label, "program": name, "worlds": worlds, "baseline": baseline,
-                   "against": against, "ms_previous": full[0],
+      rows.append({"case": label, "program": name, "worlds": worlds, "lever": lever,
+                   "baseline": "every pillar" if lever == "pillar_window" else baseline,
+                   "against": "pillar windows" if lever == "pillar_window" else against, "ms_previous": full[0],
                    "ms_current": fast[0], "speedup": full[0] / fast[0], "bitwise_same": full[1] == fast[1]})
       r = rows[-1]
       print(f"{label:22s} {name:17s} {r['ms_previous']:9.1f} ms {r['ms_current']:9.1f} ms "
@@ -105,6 +127,9 @@ def parser() -> argparse.ArgumentParser:
                   help="the relaxation timed first (default jacobi, the form before the passes)")
   ap.add_argument("--against", default="sweeps", choices=planning.RELAXATIONS,
                   help="the relaxation timed against it (default sweeps, the current form)")
+  ap.add_argument("--lever", default="relaxation", choices=("relaxation", "pillar_window"),
+                  help="what differs between the two forms: the relaxation (default), or the free-cell "
+                       "test without and with the pillar windows")
   ap.add_argument("--out", default=None, help="JSON file for the rows, with versions and device")
   return ap
 
@@ -114,8 +139,9 @@ def main(argv=None) -> int:
   if a.worlds < 1 or a.repeats < 1:
     print("error: --worlds and --repeats must be >= 1", file=sys.stderr)
     return 2
-  print(f"{'case':22s} {'program':17s} {a.baseline:>12s} {a.against:>12s} speedup", flush=True)
-  rows = run(a.worlds, a.repeats, a.baseline, a.against)
+  names = ("every pillar", "windows") if a.lever == "pillar_window" else (a.baseline, a.against)
+  print(f"{'case':22s} {'program':17s} {names[0]:>12s} {names[1]:>12s} speedup", flush=True)
+  rows = run(a.worlds, a.repeats, a.baseline, a.against, a.lever)
   if a.out:
     results.write_json(a.out, {"rows": rows, "device": str(jax.devices()[0]), "versions": results.versions()})
   return 0 if all(r["bitwise_same"] for r in rows) else 1

@@ -270,12 +270,19 @@ def shortest_path(cfg: BarnConfig, world: World, robot_radius: float,
   footprint of radius robot_radius: mjx_env.planning's 8-neighbour grid
   search (exact clearance at cell centres, no corner cutting) at `cell`
   metres over the field's bounding box FIELD_LO..FIELD_HI, which it centres
-  on the origin by translating the world. Jittable."""
+  on the origin by translating the world. Jittable.
+
+  With robot_radius a number (not traced), each cylinder is tested only
+  against the cells within its reach (planning._grid's pillar window: the
+  same free cells, 121 cells a cylinder for the Jackal, not 26,696)."""
   del cfg
   nx, ny = _grid(cell)
   c = jnp.asarray([(FIELD_LO[0] + FIELD_HI[0]) / 2, (FIELD_LO[1] + FIELD_HI[1]) / 2], f32)
   w = _translate(world, -c)
-  return planning.shortest_path(w, robot_radius, nx, ny, cell)
+  window = None
+  if isinstance(robot_radius, (int, float, np.integer, np.floating)):
+    window = max(1, math.ceil((CYLINDER_RADIUS + float(robot_radius)) / cell))
+  return planning.shortest_path(w, robot_radius, nx, ny, cell, pillar_window=window)
 
 
 def _translate(world: World, d: jax.Array) -> World:
