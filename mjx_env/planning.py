@@ -26,9 +26,8 @@ import math
 
 import jax
 import jax.numpy as jnp
-from jax import custom_batching
 
-from mjx_env import world as world_lib
+from mjx_env import batch_cond, world as world_lib
 from mjx_env.world import World
 
 INF = jnp.inf
@@ -116,29 +115,8 @@ def _grid(world: World, radius: float, nx: int, ny: int, cell: float,
   if world.box_pos.shape[0]:
     free = free & _free_everywhere(no_pillars, radius, pts)
   wide = jnp.any(world.pillar_valid & (world.pillar_radius + radius > (pillar_window + 0.25) * cell))
-  return pts, _everywhere_where_wide(wide, free, world, jnp.asarray(radius, pts.dtype), pts), goal
-
-
-@custom_batching.custom_vmap
-def _everywhere_where_wide(wide, free, world, radius, pts):
-  """`free` where the window sufficed, the whole test where a pillar
-  reaches beyond it (wide). Under vmap the whole test runs for the batch
-  only when some world needs it (a cond on any(wide)): as a select, the
-  form jax gives a batched cond, it would run always. (A while loop with
-  the batched predicate runs lazily too, but XLA hoists the test out of
-  it as loop-invariant.) Under a second vmap the outer one makes that cond
-  a select again: the same values, the whole test's time."""
-  return jax.lax.cond(wide, lambda: _free_everywhere(world, radius, pts), lambda: free)
-
-
-@_everywhere_where_wide.def_vmap
-def _everywhere_where_wide_batched(axis_size, in_batched, wide, free, world, radius, pts):
-  wide_b, free_b, world_b, radius_b, pts_b = in_batched
-  axes = (jax.tree.map(lambda b: 0 if b else None, world_b), 0 if radius_b else None, 0 if pts_b else None)
-  if not free_b:
-    free = jnp.broadcast_to(free, (axis_size,) + free.shape)
-  whole = lambda: jax.vmap(_free_everywhere, in_axes=axes, axis_size=axis_size)(world, radius, pts)
-  return jax.lax.cond(jnp.any(wide) if wide_b else wide, whole, lambda: free), True
+  # a pillar past the window: the whole test (for the batch, only where some world needs it)
+  return pts, batch_cond.where_needed(wide, free, _free_everywhere, world, jnp.asarray(radius, pts.dtype), pts), goal
 
 
 def _free_everywhere(world: World, radius, pts):
