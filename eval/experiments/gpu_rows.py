@@ -30,7 +30,8 @@ Parts (`--parts list` prints them with their commands):
   x0   part x2s again with env.contact_slots=0 (every obstacle slot, the
        default before 4 slots were)
   pl   grid planning by passes against the Jacobi sweeps at 1,024 worlds
-       (BENCHMARKS.md lever 4b; the fallback is planning.relaxation("jacobi"))
+       (BENCHMARKS.md lever 4b; the fallback is planning.relaxation("jacobi")),
+       then BARN's free cells with and without the pillar windows (lever 6)
   ag   10,000 clutter episodes with 4 contact slots and with every slot, on
        the same worlds, and `batchnav compare` of the two (docs/backends.md)
   h    docs/examples/host_controller.py at 4,096 worlds (docs/your_controller.md)
@@ -96,7 +97,9 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
           "--baseline-episodes", "0", "--e2e-episodes", "10000", "--set", "env.contact_slots=0",
           "--out", o("bench_mjx_e2e_k0.json")])],
       "pl": [("planning_passes", 300, ["-m", "eval.experiments.planning_cost", "--worlds", "1024",
-                                       "--repeats", "3", "--out", o("planning_passes_gpu.json")])],
+                                       "--repeats", "3", "--out", o("planning_passes_gpu.json")]),
+             ("pillar_window", 300, ["-m", "eval.experiments.planning_cost", "--worlds", "1024", "--repeats", "3",
+                                     "--lever", "pillar_window", "--out", o("pillar_window_gpu.json")])],
       "ag": [*((f"agree_k{k}", 240, BN + [
           "eval", "--num-episodes", "10000", "--seed", "0", "--no-plots", "--quiet", "--set", "env.backend=mjx",
           "--set", f"env.contact_slots={k}", "--out", o(f"agree_k{k}")]) for k in (4, 0)),
