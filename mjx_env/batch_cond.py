@@ -5,7 +5,7 @@ for every world of the batch. `where_needed(pred, value, fn, *args)` is
 `fn(*args) if pred else value`, and under vmap it runs `fn` for the whole
 batch only when some world's pred holds (one cond on the batch's any), at
 every level of nested vmaps. It is for an exact fast path with a rare
-fallback (planning's pillar windows, the lidar's culled pillars): the
+fallback (planning's pillar windows): the
 values are the fallback's wherever pred holds, and the fallback costs
 nothing in a batch where it holds nowhere. (A while loop with the batched
 predicate is lazy in jax as well, but XLA hoists a loop-invariant fallback

@@ -27,7 +27,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-from mjx_env import batch_cond, world as world_lib
+from mjx_env import batch_cond, geometry, world as world_lib
 from mjx_env.world import World
 
 INF = jnp.inf
@@ -109,10 +109,10 @@ def _grid(world: World, radius: float, nx: int, ny: int, cell: float,
   goal = jax.vmap(lambda p: world_lib.goal_reached(world, p))(flat).reshape(nx, ny)
   if pillar_window is None or not PILLAR_WINDOWS:
     return pts, _free_everywhere(world, radius, pts), goal
-  no_pillars = world.replace(pillar_pos=world.pillar_pos[:0], pillar_radius=world.pillar_radius[:0],
-                             pillar_valid=world.pillar_valid[:0])
   free = ~_pillar_blocked(world, radius, xs, ys, cell, pillar_window)
-  if world.box_pos.shape[0]:
+  if world.box_pos.shape[0]:   # the boxes as before, every cell against every box
+    no_pillars = world.replace(pillar_pos=world.pillar_pos[:0], pillar_radius=world.pillar_radius[:0],
+                               pillar_valid=world.pillar_valid[:0])
     free = free & _free_everywhere(no_pillars, radius, pts)
   wide = jnp.any(world.pillar_valid & (world.pillar_radius + radius > (pillar_window + 0.25) * cell))
   # a pillar past the window: the whole test (for the batch, only where some world needs it)
@@ -147,7 +147,7 @@ def _pillar_blocked(world: World, radius, xs, ys, cell: float, w: int):
   i = jnp.broadcast_to(ic[:, None, None] + off[None, :, None], (pos.shape[0], 2 * w + 1, 2 * w + 1))
   j = jnp.broadcast_to(jc[:, None, None] + off[None, None, :], i.shape)
   p = jnp.stack([xs[jnp.clip(i, 0, nx - 1)], ys[jnp.clip(j, 0, ny - 1)]], -1)   # (P, 2w+1, 2w+1, 2)
-  d = jnp.linalg.norm(p - pos[:, None, None, :], axis=-1) - world.pillar_radius[:, None, None]
+  d = geometry.dist_circles(p, pos[:, None, None, :], world.pillar_radius[:, None, None])   # world.clearance's
   hit = (d <= radius) & world.pillar_valid[:, None, None]
   # out-of-grid window cells are dropped (a negative index moved past the
   # end first: indexing would count it from the end); a miss adds nothing

@@ -155,7 +155,7 @@ def _pillar_worlds():
 def test_pillar_window_gives_the_same_free_cells():
   """planning._grid with a pillar window: every cell's free flag bitwise
   that of the whole test, alone and in batches (with and without a world
-  that needs the whole test), and the shortest path the same."""
+  that needs the whole test), and unbatched."""
   import jax
   ws = _pillar_worlds()
   radius = 0.1                       # 0.1 + 0.1 <= 4 cells of 0.05 m: the window suffices but for world 3
