@@ -51,9 +51,26 @@ def kinematic_model(robot: robots.RobotSpec, num_boxes: int, num_pillars: int,
   spec.option.ls_iterations = 8
   add_slot_bodies(spec, num_boxes, num_pillars)
   try:
-    return spec.compile()
+    m = spec.compile()
   except Exception as e:
     raise robots.ConfigError(f"robot asset {robot.asset}: does not compile ({str(e).splitlines()[0]})") from None
+  skip_absent_passive(m)
+  return m
+
+
+def skip_absent_passive(m: mujoco.MjModel) -> None:
+  """Disables, in place, the passive-force and implicit-damping work of a
+  model that has no springs or dampers. C MuJoCo's Euler step checks for
+  dof damping and, finding none, takes the solver's qacc as it is; MJX's
+  refactors and re-solves the mass matrix every step whatever the damping
+  (and computes spring and damper forces of zero), unless the flags say
+  otherwise. Setting them here is C MuJoCo's own check made once, at build
+  time: the same dynamics, less work per physics step."""
+  if m.ntendon or m.dof_damping.any() or m.jnt_stiffness.any():
+    return
+  if m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER and not m.nu:
+    m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+  m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SPRING | mujoco.mjtDisableBit.mjDSBL_DAMPER
 
 
 def slot_geom_ids(m: mujoco.MjModel, num_boxes: int, num_pillars: int):
