@@ -182,7 +182,7 @@ def test_malformed_mjcf_asset(tmp_path, capsys):
 
 
 EXPERIMENTS = ("__main__", "barn_difficulty", "compile_overlap", "cpu_threefry", "gpu_rows", "map_cost",
-               "planning_cost", "reset_forward")
+               "mjx_levers", "planning_cost", "reset_forward")
 
 
 @pytest.mark.parametrize("module", EXPERIMENTS)
@@ -226,3 +226,24 @@ def test_version_names_the_pinned_packages(capsys):
   for p in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax"):
     assert f"{p} {metadata.version(p)}" in out, out
 
+
+
+def test_mjx_levers_reads_every_variant_before_compiling(capsys):
+  """A bad variant or field fails with one line before any program is built;
+  a model option applies only while the variant's environment is built."""
+  import mujoco
+  from eval.experiments import mjx_levers
+  from mjx_env import mjcf, robots
+  assert mjx_levers.main(["--variants", "default,env.no_such_field=1"]) == 2
+  err = capsys.readouterr().err.strip()
+  assert len(err.splitlines()) == 1 and "no_such_field" in err, err
+  assert mjx_levers.main(["--variants", "default,ls_iterations=0"]) == 2
+  assert "ls_iterations" in capsys.readouterr().err
+  assert mjx_levers.parse_variant("env.physics_dt=0.05+compiler_flags+ls_iterations=4") == (
+      {"env.physics_dt": "0.05"}, {"compiler_flags": True, "ls_iterations": 4})
+  robot = robots.get("turtlebot3_burger")
+  with mjx_levers.model_options({"compiler_flags": True, "ls_iterations": 3}):
+    m = mjcf.kinematic_model(robot, 1, 1, 0.01)
+    assert m.opt.disableflags == 0 and m.opt.ls_iterations == 3
+  m = mjcf.kinematic_model(robot, 1, 1, 0.01)
+  assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP and m.opt.ls_iterations == 8
