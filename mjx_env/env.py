@@ -7,23 +7,24 @@ every physics step inside the environment, so a rollout needs no trajectory
 storage to produce its per-episode result; outcomes and their priority are in
 mjx_env/outcomes.py. The drive (kinematic or wheeled MJX, or the planar
 backend) comes from one factory (mjx_env/drives.py).
-The class is a brax `Env`: its State has pipeline_state / obs / reward / done
-/ metrics / info, and brax's wrappers and trainers run on it.
+The class is a brax `Env` without importing brax: its State has brax State's
+fields (pipeline_state / obs / reward / done / metrics / info), and brax's
+wrappers and trainers run on it. brax's import is most of a second of a
+command's start, and an evaluation needs none of it; a NavEnv made once
+brax is imported registers itself as a virtual subclass of brax's Env, so
+`isinstance(env, brax.envs.Env)` holds for brax's trainers (SAC checks it).
 """
 from __future__ import annotations
 
 import abc
 import contextlib
 import contextvars
+import dataclasses
+import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-
-try:  # brax is pinned and installed; only its Env / State types are used here
-  from brax.envs import base as brax_base
-except ImportError:  # pragma: no cover - a host without brax still runs evaluations
-  brax_base = None
 
 from mjx_env import episode as episode_lib
 from mjx_env import observation as obs_lib
@@ -160,29 +161,36 @@ class SimState:
   episode: Episode
 
 
-if brax_base is None:  # pragma: no cover
-  @struct.dataclass
-  class _State:
-    """brax.envs.base.State's fields."""
-    pipeline_state: object
-    obs: jax.Array
-    reward: jax.Array
-    done: jax.Array
-    metrics: dict
-    info: dict
+@struct.dataclass
+class State:
+  """brax.envs.base.State's fields, as brax's wrappers and trainers read them."""
+  pipeline_state: object
+  obs: jax.Array
+  reward: jax.Array
+  done: jax.Array
+  metrics: dict = dataclasses.field(default_factory=dict)
+  info: dict = dataclasses.field(default_factory=dict)
 
-  class _Env(abc.ABC):
-    pass
 
-  class brax_base:  # noqa: N801 - stands in for the brax module
-    State, Env = _State, _Env
+class BraxEnv(abc.ABC):
+  """brax.envs.base.Env's interface (reset, step, observation_size,
+  action_size, backend, unwrapped) without brax's import."""
+
+  @property
+  def unwrapped(self):
+    return self
+
+  def __init__(self):
+    brax_env = getattr(sys.modules.get("brax.envs.base"), "Env", None)
+    if brax_env is not None and not issubclass(type(self), brax_env):
+      brax_env.register(type(self))
 
 
 INDEX_WIDTH_FRACTION = 0.75
 _LIDAR_GATE = contextvars.ContextVar("batchnav_lidar_gate", default=None)
 
 
-class NavEnv(brax_base.Env):
+class NavEnv(BraxEnv):
   """Differential-drive navigation in one scenario. Action: twist (v, w) in
   m/s and rad/s (or in [-1, 1]^2 with normalize_action, for learning).
 
@@ -196,6 +204,7 @@ class NavEnv(brax_base.Env):
                obs_bins: int = 36, reward_weights: RewardWeights | None = None,
                obs_lidar_max: float = 0.0, obs_lidar_scale: str = "linear",
                lidar_index: bool = True):
+    super().__init__()
     cfg_cls, gen = scenarios.get(scenario)
     self.scenario = scenario
     self.scenario_config = cfg_cls() if scenario_config is None else scenario_config
@@ -272,7 +281,7 @@ class NavEnv(brax_base.Env):
     return (world.start[:2] + a * (world.goal - world.start[:2])).astype(jnp.float32)
 
   def reset(self, rng: jax.Array, scenario_config=None,
-            config: EnvConfig | None = None, episode=None, forward: bool = True) -> brax_base.State:
+            config: EnvConfig | None = None, episode=None, forward: bool = True) -> State:
     """A new episode from its key (and, for episode-indexed scenarios, its
     index): world, sensor noise and all. `forward=False`: see reset_world."""
     _, k_noise, k_run = jax.random.split(rng, 3)
@@ -288,7 +297,7 @@ class NavEnv(brax_base.Env):
 
   def reset_world(self, world: World, k_noise: jax.Array, k_run: jax.Array,
                   config: EnvConfig | None = None, plan: jax.Array | None = None,
-                  forward: bool = True) -> brax_base.State:
+                  forward: bool = True) -> State:
     """A new episode in a given world; `plan` (K, 2) world frame, default
     the env's own plan of that world. `forward=False` leaves the MJX data's
     derived quantities (body poses, contacts) unset until the first step
@@ -312,11 +321,11 @@ class NavEnv(brax_base.Env):
         plan=obs_lib.to_odometry_frame(world, plan).astype(f),
         observation=None, episode=episode_lib.start(world, self.robot.radius))
     sim = sim.replace(observation=self._observe(sim, c))
-    return brax_base.State(pipeline_state=sim, obs=self.flat_obs(sim.observation),
+    return State(pipeline_state=sim, obs=self.flat_obs(sim.observation),
                            reward=z, done=jnp.zeros((), f), metrics={}, info={})
 
-  def step(self, state: brax_base.State, action: jax.Array,
-           config: EnvConfig | None = None) -> brax_base.State:
+  def step(self, state: State, action: jax.Array,
+           config: EnvConfig | None = None) -> State:
     c = self.config if config is None else config
     sim = state.pipeline_state
     cmd = jnp.asarray(action, jnp.float32)
