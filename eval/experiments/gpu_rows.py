@@ -43,6 +43,9 @@ Parts (`--parts list` prints them with their commands):
        (docs/barn.md, "The MJX backend on BARN")
   u    docs/tuning.md's commands ("On one GPU")
   co   compile_overlap on the GPU host (docs/scaling.md, "side by side")
+  lv   MJX's levers paired on the same 32,768 worlds (physics dt, solver and
+       line-search iterations, the model's flags as compiled), then MJX at
+       131,072 worlds (BENCHMARKS.md, "MJX's levers paired on one H100")
 """
 from __future__ import annotations
 
@@ -159,6 +162,14 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
               "--out", o("tune_corner_p3k24")])],
       "co": [("compile_overlap", 300, ["-m", "eval.experiments.compile_overlap", "--workloads",
                                        "sweep,eval,leaderboard", "--repeats", "2", "--out", out])],
+      "lv": [("mjx_levers", 300, ["-m", "eval.experiments.mjx_levers", "--batch", "32768", "--repeats", "3",
+                                  "--variants", "default,compiler_flags,env.physics_dt=0.05,"
+                                  "env.solver_iterations=1,ls_iterations=4", "--out", o("mjx_levers.json")]),
+             ("mjx_levers_dt", 240, ["-m", "eval.experiments.mjx_levers", "--batch", "32768", "--repeats", "3",
+                                     "--variants", "default,env.physics_dt=0.02,env.physics_dt=0.025",
+                                     "--out", o("mjx_levers_dt.json")]),
+             ("mjx_levers_131k", 300, ["-m", "eval.experiments.mjx_levers", "--batch", "131072", "--repeats", "2",
+                                       "--variants", "default", "--out", o("mjx_levers_131k.json")])],
   }
 
 
