@@ -1,13 +1,5 @@
 """batchnav environments: worlds, robots, sensors and MJX stepping."""
-import contextlib as _contextlib
-import io as _io
-
-# mujoco.mjx prints a note when the optional warp backend is absent; keep the
-# CLI's output clean.
-with _contextlib.redirect_stdout(_io.StringIO()):
-  from mujoco import mjx as _mjx  # noqa: F401
-
-from mjx_env import cpu_threefry as _cpu_threefry  # noqa: E402
+from mjx_env import cpu_threefry as _cpu_threefry
 
 try:   # every random bit as jax draws it, compiled faster on CPU (cpu_threefry.py)
   _cpu_threefry.install()

@@ -12,11 +12,10 @@ from __future__ import annotations
 from typing import Any, Protocol
 
 import jax
+import jax.numpy as jnp
 
-from mjx_env.kinematic_drive import KinematicDrive
 from mjx_env.planar_backend import PlanarBackend
 from mjx_env.robots import RobotSpec
-from mjx_env.wheeled_drive import WheeledDrive
 from mjx_env.world import World
 
 
@@ -52,8 +51,22 @@ def make_drive(robot: RobotSpec, num_boxes: int, num_pillars: int, drive: str, b
   `box_index` (maps.lidar_index.BoxIndex of the box slots): the planar
   backend's contact query tests its tile's boxes only (the same bits)."""
   args = (robot, num_boxes, num_pillars, physics_dt)
-  if drive == "wheeled":
-    return WheeledDrive(*args)
-  if backend == "planar":
+  if backend == "planar" and drive != "wheeled":
     return PlanarBackend(*args, box_index=box_index)
+  # The MJX drives are imported here, not at the top: a planar run never
+  # loads mujoco.mjx (0.7 s of a command's start on 2 CPU cores).
+  if drive == "wheeled":
+    from mjx_env.wheeled_drive import WheeledDrive
+    return WheeledDrive(*args)
+  from mjx_env.kinematic_drive import KinematicDrive
   return KinematicDrive(*args, iterations=solver_iterations, contact_slots=contact_slots)
+
+
+def limit_twist(robot: RobotSpec, cmd: jax.Array, prev: jax.Array, dt: float) -> jax.Array:
+  """Velocity limits, then acceleration limits relative to the previous twist."""
+  v = jnp.clip(cmd[0], -robot.v_max, robot.v_max)
+  w = jnp.clip(cmd[1], -robot.w_max, robot.w_max)
+  v = prev[0] + jnp.clip(v - prev[0], -robot.a_max * dt, robot.a_max * dt)
+  w = prev[1] + jnp.clip(w - prev[1], -robot.alpha_max * dt, robot.alpha_max * dt)
+  return jnp.stack([v, w])
+

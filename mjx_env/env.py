@@ -30,9 +30,8 @@ from mjx_env import episode as episode_lib
 from mjx_env import observation as obs_lib
 from mjx_env import planning, robots, scenarios, struct
 from mjx_env import world as world_lib
-from mjx_env.drives import make_drive
+from mjx_env.drives import limit_twist, make_drive
 from mjx_env.episode import Episode
-from mjx_env.kinematic_drive import limit_twist
 from mjx_env.observation import Observation
 from mjx_env.outcomes import (COLLISION, NUMERICAL_FAILURE, OUTCOMES, RUNNING, STUCK,  # noqa: F401
                               SUCCESS, TIMEOUT)

@@ -27,8 +27,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import mujoco
-from mujoco import mjx
+from mjx_env.quiet_mjx import mjx
 
 from mjx_env import geometry, mjcf
 from mjx_env.robots import RobotSpec
@@ -91,12 +90,3 @@ class KinematicDrive(ObstacleSlots):
   def odometry_increment(self, d_prev: mjx.Data, d: mjx.Data) -> jax.Array:
     """(ds, dth) of the true motion between two states (no wheels to slip)."""
     return geometry.pose_increment(self.pose(d_prev), self.pose(d))
-
-
-def limit_twist(robot: RobotSpec, cmd: jax.Array, prev: jax.Array, dt: float) -> jax.Array:
-  """Velocity limits, then acceleration limits relative to the previous twist."""
-  v = jnp.clip(cmd[0], -robot.v_max, robot.v_max)
-  w = jnp.clip(cmd[1], -robot.w_max, robot.w_max)
-  v = prev[0] + jnp.clip(v - prev[0], -robot.a_max * dt, robot.a_max * dt)
-  w = prev[1] + jnp.clip(w - prev[1], -robot.alpha_max * dt, robot.alpha_max * dt)
-  return jnp.stack([v, w])

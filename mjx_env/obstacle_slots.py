@@ -13,7 +13,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-from mujoco import mjx
+from mjx_env.quiet_mjx import mjx
 
 from mjx_env import geometry, mjcf
 from mjx_env.world import World, box_pos_at

@@ -68,7 +68,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
+from mjx_env.quiet_mjx import mjx
 
 from mjx_env import mjcf, robots
 from mjx_env.robots import RobotSpec

@@ -17,7 +17,7 @@ from mujoco import mjx
 
 from mjx_env import robots
 from mjx_env import world as world_lib
-from mjx_env.kinematic_drive import limit_twist
+from mjx_env.drives import limit_twist
 from mjx_env.wheeled_drive import WheeledDrive
 from mjx_state import state_only
 

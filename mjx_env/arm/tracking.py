@@ -29,7 +29,7 @@ import math
 
 import jax
 import jax.numpy as jnp
-from mujoco import mjx
+from mjx_env.quiet_mjx import mjx
 
 from mjx_env import struct
 from mjx_env.arm import kinematics, model, trajectory
