@@ -208,17 +208,19 @@ def test_stuck(small_env, fns):
 
 def test_brax_env_interface():
   """An evaluation's imports leave brax out (most of a second of a command's
-  start); a NavEnv made once brax is imported is a brax Env all the same, and
-  brax's wrappers run on it."""
+  start), and a planar environment mujoco.mjx too; a NavEnv made once brax is
+  imported is a brax Env all the same, and brax's wrappers run on it."""
   import os
   import subprocess
   import sys
   root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
   code = ("import sys, eval.cli, eval.pipeline.evaluation, eval.stats.metrics, mjx_env, policies; "
-          "mjx_env.make('clutter'); print(sorted(m for m in sys.modules if m.split('.')[0] == 'brax'))")
+          "mjx_env.make('clutter', config=mjx_env.EnvConfig(backend='planar')); "
+          "planar_mjx = 'mujoco.mjx' in sys.modules; mjx_env.make('clutter'); "
+          "print(planar_mjx, 'mujoco.mjx' in sys.modules, sorted(m for m in sys.modules if m.split('.')[0] == 'brax'))")
   out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=300,
                        env=dict(os.environ, PYTHONPATH=root))
-  assert out.returncode == 0 and out.stdout.strip().splitlines()[-1] == "[]", out.stdout + out.stderr
+  assert out.returncode == 0 and out.stdout.strip().splitlines()[-1] == "False True []", out.stdout + out.stderr
   from brax.envs import base
   env = mjx_env.make("clutter", config=mjx_env.EnvConfig(backend="planar"))
   assert isinstance(env, base.Env) and env.unwrapped is env
