@@ -13,7 +13,8 @@ MJX's contact constraint stops the body against a bounded push, and the robot
 slides along walls (contacts are frictionless).
 
 The twist itself is limited first (|v| <= v_max, |w| <= w_max) and then
-slewed by at most a_max dt, alpha_max dt per step.
+slewed by at most a_max dt, alpha_max dt per step (drives.limit_twist, which
+the environment applies before the drive sees the twist).
 
 `contact_slots` = k > 0 builds the model with k box and k pillar slots and
 fills them every physics step with the world's nearest obstacles to the
