@@ -69,4 +69,3 @@ def limit_twist(robot: RobotSpec, cmd: jax.Array, prev: jax.Array, dt: float) ->
   v = prev[0] + jnp.clip(v - prev[0], -robot.a_max * dt, robot.a_max * dt)
   w = prev[1] + jnp.clip(w - prev[1], -robot.alpha_max * dt, robot.alpha_max * dt)
   return jnp.stack([v, w])
-
