@@ -17,7 +17,8 @@ and passive forces on, the step before mjcf.skip_absent_passive),
 join several with `+`. Per variant: compile seconds, the median wall,
 episode control steps/s and its ratio to the first variant, the outcome
 counts, and against the first: episodes identical in every column, episodes
-with the same outcome, the columns that differ (in how many episodes), and
+with the same outcome, the columns that differ (compare.agreement: in how
+many episodes, by how much at most), and
 the paired differences of the success, collision and stuck rates with 95%
 intervals.
 """
@@ -37,7 +38,7 @@ from eval.output import results
 import policies
 from eval.pipeline import rollout
 from eval.pipeline import spec as config_lib
-from eval.stats import statistics
+from eval.stats import compare, statistics
 from mjx_env import NavEnv, mjcf
 from mjx_env.outcomes import COLLISION, STUCK, SUCCESS
 
@@ -107,24 +108,19 @@ def _program(sets: dict, opts: dict, batch: int):
 
 
 def _agreement(ref: dict, cols: dict, n: int) -> dict:
-  same = np.ones(n, bool)
-  differ = {}
-  for k, a in ref.items():
-    b = cols.get(k)
-    if b is None or a.shape != b.shape:
-      continue
-    eq = (a == b) | (np.isnan(a) & np.isnan(b)) if a.dtype.kind == "f" else a == b
-    eq = eq.reshape(n, -1).all(1)
-    same &= eq
-    if not eq.all():
-      differ[k] = int((~eq).sum())
+  """compare.agreement of the two runs' columns (batchnav compare's
+  episode-by-episode count), the episodes with the same outcome, and the
+  paired differences of the outcome rates."""
+  idx = np.arange(n)
+  ag = compare.agreement({**ref, "episode": idx}, {**cols, "episode": idx})
   rates = {}
   for name, code in (("success", SUCCESS), ("collision", COLLISION), ("stuck", STUCK)):
     d = statistics.paired_difference(cols["outcome"] == code, ref["outcome"] == code)
     rates[name] = {"rate": d["rate_a"], "first": d["rate_b"], "diff": d["diff"], "ci95": d["ci95"],
                    "mcnemar_p": d["mcnemar_p"]}
-  return {"identical_episodes": int(same.sum()), "same_outcome": int((ref["outcome"] == cols["outcome"]).sum()),
-          "differing_columns": differ, "rates_vs_first": rates}
+  return {"identical_episodes": ag["identical_episodes"],
+          "same_outcome": int((ref["outcome"] == cols["outcome"]).sum()),
+          "differing_columns": ag["differing"], "rates_vs_first": rates}
 
 
 def run(batch: int, repeats: int, variants: list[str]) -> list[dict]:
