@@ -70,12 +70,19 @@ def cast(world: World, origin: jax.Array, z: float, angles: jax.Array,
 def _cast_dense(world: World, origin, z, angles, pos, half, yaw, live) -> jax.Array:
   """Every ray against the boxes (pos, half, yaw, live: (K, ...)) and every
   pillar at once: cast's expression, which cast_near shares for its bits."""
-  dirs = jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1)
+  dirs = _directions(angles)
   tb = geometry.ray_boxes(origin, dirs, pos, half, yaw)
   tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius)
   tb = jnp.where(live, tb, jnp.inf)
   tp = jnp.where(world.pillar_valid & (world.pillar_height > z), tp, jnp.inf)
   return jnp.minimum(jnp.min(tb, -1, initial=jnp.inf), jnp.min(tp, -1, initial=jnp.inf))
+
+
+def _directions(angles: jax.Array) -> jax.Array:
+  """Unit ray directions (R, 2), computed once, apart (an optimization
+  barrier): fused into a (rays x obstacles) test, each pair would take its
+  own cosine and sine of the ray's angle."""
+  return jax.lax.optimization_barrier(jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1))
 
 
 def cast_near(world: World, index, origin: jax.Array, z: float, angles: jax.Array,
@@ -120,7 +127,7 @@ def _chunks(x: jax.Array, chunk: int, fill) -> jax.Array:
 
 
 def _cast_scan(world: World, origin, z, angles, t, chunk: int) -> jax.Array:
-  dirs = jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1)
+  dirs = _directions(angles)
   best = jnp.full(angles.shape, jnp.inf, jnp.float32)
   if world.num_boxes:
     live = world.box_valid & (world.box_height > z)

@@ -182,7 +182,7 @@ def test_malformed_mjcf_asset(tmp_path, capsys):
 
 
 EXPERIMENTS = ("__main__", "barn_difficulty", "compile_overlap", "cpu_threefry", "gpu_rows", "map_cost",
-               "mjx_levers", "planning_cost", "reset_forward")
+               "mjx_levers", "lidar_levers", "planning_cost", "reset_forward")
 
 
 @pytest.mark.parametrize("module", EXPERIMENTS)
@@ -226,6 +226,20 @@ def test_version_names_the_pinned_packages(capsys):
   for p in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax"):
     assert f"{p} {metadata.version(p)}" in out, out
 
+
+
+def test_lidar_levers_variants(capsys):
+  """An unknown variant fails in one line before any program is built; a
+  variant swaps the ray test only while a program is traced."""
+  from eval.experiments import lidar_levers
+  from mjx_env import geometry
+  assert lidar_levers.main(["--variants", "default,no_such"]) == 2
+  err = capsys.readouterr().err.strip()
+  assert len(err.splitlines()) == 1 and "no_such" in err, err
+  kept = geometry.ray_boxes
+  with lidar_levers.variant("four_div"):
+    assert geometry.ray_boxes is lidar_levers.ray_boxes_four_div
+  assert geometry.ray_boxes is kept
 
 
 def test_mjx_levers_reads_every_variant_before_compiling(capsys):

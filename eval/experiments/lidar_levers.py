@@ -1,0 +1,235 @@
+"""Lidar levers paired in one process: the bench's clutter-24 lidar alone
+(360 rays x 24 obstacle slots and 4 walls) and the planar rollout it bounds,
+once per variant of the ray tests, every program compiled first and then
+timed in turns (--repeats rounds), so the ratios share the machine's drift.
+
+  python -m eval.experiments.lidar_levers [--lidar-batch 262144]
+      [--batch 131072] [--barn-batch 0] [--repeats 5]
+      [--variants default,four_div,no_boxes,no_pillars] [--out FILE.json]
+
+A variant is `default` (mjx_env.geometry as it is), `four_div` (the box
+test as slab quotients, four float32 divisions per ray and box: the test
+before its fractions were compared by cross-multiplying), `no_boxes` or
+`no_pillars` (that half of the test left out: what it costs, not a lidar
+anyone should use). Per variant and row: compile seconds, the median wall,
+rays/s (lidar) or episode control steps/s (rollout) and the ratio to the
+first variant; against the first: the readings identical bit for bit and
+the largest difference (lidar), and the episodes identical in every column,
+with the same outcome, and the paired success-rate difference (rollout).
+--batch 0 leaves the rollout out; --barn-batch N adds BARN's lidar (720
+rays x 365 cylinders) on N worlds.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from eval import experiments
+from eval.experiments import bench, mjx_levers
+from eval.output import results
+from eval.pipeline import envs, rollout
+from eval.pipeline import spec as config_lib
+from mjx_env import NavEnv, geometry, sensors
+import policies
+
+VARIANTS = ("default", "four_div", "no_boxes", "no_pillars")
+
+
+def ray_boxes_four_div(origin, dirs, center, half, yaw):
+  """The box test as slab quotients: each slab's entry and exit divided out
+  (four divisions per ray and box), then compared."""
+  o = geometry.to_local(origin, center, yaw)
+  c, s = jnp.cos(yaw), jnp.sin(yaw)
+  dx = dirs[:, None, 0] * c + dirs[:, None, 1] * s
+  dy = -dirs[:, None, 0] * s + dirs[:, None, 1] * c
+
+  def slab(d, o, half):
+    small = jnp.abs(d) < geometry._EPS
+    inside = jnp.abs(o) <= half
+    safe = jnp.where(small, 1.0, d)
+    t1 = (-half - o) / safe
+    t2 = (half - o) / safe
+    lo = jnp.where(small, jnp.where(inside, -jnp.inf, jnp.inf), jnp.minimum(t1, t2))
+    hi = jnp.where(small, jnp.where(inside, jnp.inf, -jnp.inf), jnp.maximum(t1, t2))
+    return lo, hi
+
+  lo_x, hi_x = slab(dx, o[:, 0], half[:, 0])
+  lo_y, hi_y = slab(dy, o[:, 1], half[:, 1])
+  tmin = jnp.maximum(lo_x, lo_y)
+  tmax = jnp.minimum(hi_x, hi_y)
+  hit = (tmax >= tmin) & (tmax >= 0.0)
+  return jnp.where(hit, jnp.where(tmin >= 0.0, tmin, tmax), jnp.inf)
+
+
+def _misses(origin, dirs, center, *rest):
+  return jnp.full((dirs.shape[0], center.shape[0]), jnp.inf, jnp.float32)
+
+
+@contextlib.contextmanager
+def variant(name: str):
+  """mjx_env.geometry's ray tests as the variant has them, while a program
+  is traced (sensors.cast looks them up there at trace time)."""
+  if name not in VARIANTS:
+    raise ValueError(f"variant {name!r}: expected one of {', '.join(VARIANTS)}")
+  global VARIANT
+  kept = geometry.ray_boxes, geometry.ray_circles
+  VARIANT = name
+  if name == "four_div":
+    geometry.ray_boxes = ray_boxes_four_div
+  elif name == "no_boxes":
+    geometry.ray_boxes = _misses
+  elif name == "no_pillars":
+    geometry.ray_circles = _misses
+  try:
+    yield
+  finally:
+    geometry.ray_boxes, geometry.ray_circles = kept
+
+
+def _lidar_program(spec: config_lib.RunSpec, batch: int):
+  env = envs.env_for(spec)
+  worlds = envs.worlds_of(env, rollout.episode_keys(0, np.arange(batch)))
+  lid = env.robot.lidar
+
+  @jax.jit
+  def scan(worlds, yaw):
+    def one(w):
+      o, a = sensors.lidar_geometry(lid, w.start.at[2].add(yaw))
+      return sensors.cast(w, o, lid.mount[2], a, 0.0)
+    return jax.vmap(one)(worlds)
+
+  prims = worlds.box_valid.shape[-1] + worlds.pillar_valid.shape[-1]
+  if HLO_DIR:
+    os.makedirs(HLO_DIR, exist_ok=True)
+    name = f"lidar_{spec.scenario}_{batch}_{VARIANT}.hlo.txt"
+    results.write_text(os.path.join(HLO_DIR, name), scan.lower(worlds, 0.0).compile().as_text())
+  return (lambda i=0: np.asarray(jax.block_until_ready(scan(worlds, 0.01 * i)))), lid.num_rays, prims
+
+
+def _rollout_program(spec: config_lib.RunSpec, batch: int):
+  env = NavEnv(spec.scenario, spec.scenario_config, spec.env_config)
+  run = rollout.make_runner(env, policies.get(spec.policy))
+  keys = rollout.episode_keys(0, np.arange(batch))
+
+  def call(i=0):
+    cols = jax.block_until_ready(run(spec.params, keys, spec.scenario_config, spec.env_config)).columns()
+    return {k: np.asarray(x) for k, x in cols.items()}
+  return call
+
+
+def _timed(label: str, names, make) -> list[dict]:
+  """Compile every variant's program (its first call, traced under the
+  variant), then time them in turns; medians."""
+  progs = []
+  for v in names:
+    with variant(v):
+      call = make()
+      t0 = time.perf_counter()
+      out = call()
+    progs.append((call, out, time.perf_counter() - t0))
+    print(f"{label} {v}: compiled and ran once in {progs[-1][2]:.1f} s", file=sys.stderr, flush=True)
+  walls = [[] for _ in names]
+  for r in range(REPEATS):
+    for i, (call, _, _) in enumerate(progs):
+      t0 = time.perf_counter()
+      call(r + 1)
+      walls[i].append(time.perf_counter() - t0)
+  return [{"variant": v, "first_s": first, "walls_s": w, "wall_s": float(np.median(w)), "out": out}
+          for v, (_, out, first), w in zip(names, progs, walls)]
+
+
+REPEATS = 5
+HLO_DIR = None   # --hlo: each lidar program's optimized HLO written there
+VARIANT = "default"
+
+
+def lidar_rows(spec, batch: int, names) -> list[dict]:
+  rays = prims = None
+
+  def make():
+    nonlocal rays, prims
+    call, rays, prims = _lidar_program(spec, batch)
+    return call
+  rows = _timed(f"lidar {spec.scenario} {batch}", names, make)
+  ref = rows[0]["out"]
+  for row in rows:
+    out = row.pop("out")
+    both = np.isfinite(ref) & np.isfinite(out)
+    row.update({"row": "lidar", "scenario": spec.scenario, "batch": batch, "rays": rays, "primitives": prims,
+                "compile_s": row["first_s"] - row["wall_s"], "rays_per_s": batch * rays / row["wall_s"],
+                "ray_primitive_tests_per_s": batch * rays * prims / row["wall_s"],
+                "vs_first": rows[0]["wall_s"] / row["wall_s"],
+                "identical_readings": int((out == ref).sum()), "readings": int(out.size),
+                "max_abs_diff": float(np.abs(out[both] - ref[both]).max()) if both.any() else 0.0,
+                "hit_miss_differ": int((np.isfinite(out) != np.isfinite(ref)).sum())})
+    print(f"lidar {spec.scenario:8s} {batch:>7} {row['variant']:11s} {row['rays_per_s']:.3e} rays/s "
+          f"{row['vs_first']:5.2f}x  identical {row['identical_readings']}/{row['readings']}", flush=True)
+  return rows
+
+
+def rollout_rows(spec, batch: int, names) -> list[dict]:
+  rows = _timed(f"rollout {batch}", names, lambda: _rollout_program(spec, batch))
+  ref = rows[0]["out"]
+  for row in rows:
+    cols = row.pop("out")
+    useful = float(cols["duration_s"].sum() / spec.env_config.control_period)
+    row.update({"row": "rollout", "backend": "planar", "batch": batch,
+                "compile_s": row["first_s"] - row["wall_s"],
+                "episode_control_steps_per_s": useful / row["wall_s"],
+                "vs_first": rows[0]["wall_s"] / row["wall_s"],
+                "outcomes": np.bincount(cols["outcome"], minlength=5).tolist()})
+    if row is not rows[0]:
+      row.update(mjx_levers._agreement(ref, cols, batch))
+    print(f"rollout planar {batch:>7} {row['variant']:11s} {row['episode_control_steps_per_s']:14,.0f} ctrl steps/s "
+          f"{row['vs_first']:5.2f}x" + (f"  identical {row['identical_episodes']}/{batch}, same outcome "
+                                         f"{row['same_outcome']}/{batch}" if row is not rows[0] else ""), flush=True)
+  return rows
+
+
+def parser():
+  ap = experiments.argument_parser("python -m eval.experiments.lidar_levers", __doc__)
+  ap.add_argument("--lidar-batch", type=int, default=256, help="worlds of the clutter lidar row (default 256; 0: none)")
+  ap.add_argument("--barn-batch", type=int, default=0, help="worlds of the BARN lidar row (default 0: none)")
+  ap.add_argument("--batch", type=int, default=64, help="worlds of the planar rollout row (default 64; 0: none)")
+  ap.add_argument("--repeats", type=int, default=5, help="timed rounds after the compiles; medians (default 5)")
+  ap.add_argument("--variants", default="default,four_div",
+                  help=f"comma list from {', '.join(VARIANTS)}, the first the reference (default: default,four_div)")
+  ap.add_argument("--out", default=None, help="JSON file for the rows, with versions and device")
+  ap.add_argument("--hlo", default=None, help="directory for each lidar program's optimized HLO text")
+  return ap
+
+
+def main(argv=None) -> int:
+  global REPEATS, HLO_DIR
+  a = parser().parse_args(argv)
+  names = [v for v in a.variants.split(",") if v]
+  bad = [v for v in names if v not in VARIANTS]
+  if bad or not names or min(a.lidar_batch, a.barn_batch, a.batch) < 0 or a.repeats < 1:
+    why = (f"--variants: unknown {bad[0]!r} (expected {', '.join(VARIANTS)})" if bad else
+           "--variants: name at least one" if not names else "batches must be >= 0 and --repeats >= 1")
+    print(f"error: {why}", file=sys.stderr)
+    return 2
+  REPEATS, HLO_DIR = a.repeats, a.hlo
+  spec = bench.spec_for("clutter-24", "planar")
+  rows = []
+  if a.lidar_batch:
+    rows += lidar_rows(spec, a.lidar_batch, names)
+  if a.barn_batch:
+    rows += lidar_rows(config_lib.resolve("barn", "state_machine", None, {}), a.barn_batch, names)
+  if a.batch:
+    rows += rollout_rows(spec, a.batch, names)
+  if a.out:
+    dev = jax.devices()[0]
+    results.write_json(a.out, {"rows": rows, "device": str(dev), "device_kind": getattr(dev, "device_kind", ""),
+                               "versions": results.versions()})
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
