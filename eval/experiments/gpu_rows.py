@@ -46,6 +46,10 @@ Parts (`--parts list` prints them with their commands):
   lv   MJX's levers paired on the same 32,768 worlds (physics dt, solver and
        line-search iterations, the model's flags as compiled), then MJX at
        131,072 worlds (BENCHMARKS.md, "MJX's levers paired on one H100")
+  ll   the lidar's box test against its four-division form, and each half
+       of the test, alone at 262,144 worlds and in the planar rollout at
+       131,072, then on BARN at 4,096 (BENCHMARKS.md, "The lidar's box test
+       without its divisions")
 """
 from __future__ import annotations
 
@@ -170,6 +174,13 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
                                      "--out", o("mjx_levers_dt.json")]),
              ("mjx_levers_131k", 300, ["-m", "eval.experiments.mjx_levers", "--batch", "131072", "--repeats", "2",
                                        "--variants", "default", "--out", o("mjx_levers_131k.json")])],
+      "ll": [("lidar_levers", 240, ["-m", "eval.experiments.lidar_levers", "--lidar-batch", "262144",
+                                    "--batch", "131072", "--repeats", "5",
+                                    "--variants", "default,four_div,no_boxes,no_pillars",
+                                    "--out", o("lidar_levers.json")]),
+             ("lidar_levers_barn", 240, ["-m", "eval.experiments.lidar_levers", "--lidar-batch", "0",
+                                         "--batch", "0", "--barn-batch", "4096", "--repeats", "5",
+                                         "--variants", "default,four_div", "--out", o("lidar_levers_barn.json")])],
   }
 
 
