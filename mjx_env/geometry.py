@@ -3,8 +3,11 @@ circles, signed distances from a point to boxes and circles.
 
 Obstacles are floor-standing prisms: an oriented box or a vertical cylinder
 (a "pillar") from z = 0 up to its height. A horizontal ray at height z sees an
-obstacle iff z < height. Everything is vectorised over rays (R) and obstacles
-(K) as dense (R, K) arrays, which is what a GPU wants.
+obstacle iff z < height. Everything is vectorised over obstacles (K) and rays
+(R) as dense (K, R) arrays, rays the minor axis: a caller's minimum over the
+obstacles is then a reduction over the major axis, elementwise across rays
+(XLA:CPU vectorises it over the rays; over K minor, a handful of obstacles
+per row, it ran the circle test's square roots 2.5x slower).
 
 Misses are +inf, never NaN: rays exactly along a box face or tangent to a
 circle are handled by explicit branches (see tests/test_geometry.py).
@@ -40,7 +43,7 @@ def ray_boxes(origin: jax.Array, dirs: jax.Array, center: jax.Array,
     dirs: unit directions (R, 2).
     center, half, yaw: boxes, (K, 2), (K, 2), (K,).
   Returns:
-    (R, K) distance >= 0 to the first surface crossing, +inf on a miss. From
+    (K, R) distance >= 0 to the first surface crossing, +inf on a miss. From
     inside a box the exit distance is returned (as MuJoCo's mj_ray does).
 
   Each slab's entry and exit are kept as fractions n / a over a = |d| >= 0,
@@ -52,16 +55,17 @@ def ray_boxes(origin: jax.Array, dirs: jax.Array, center: jax.Array,
   within one float32 ulp and hit the same boxes (tests/test_geometry.py):
   XLA contracts each program's multiply-adds its own way.
   """
-  # Each axis as its own (R, K) expression, no (R, K, 2) stack reduced over
+  # Each axis as its own (K, R) expression, no (K, R, 2) stack reduced over
   # its last axis: nothing but the caller's minimum over K reads an
   # intermediate back, so the whole test fuses into that minimum.
   # The boxes' frames computed once, apart (an optimization barrier): fused
-  # into the (R, K) test, each pair would take its own cosine and sine.
+  # into the (K, R) test, each pair would take its own cosine and sine.
   o, c, s = jax.lax.optimization_barrier((to_local(origin, center, yaw), jnp.cos(yaw), jnp.sin(yaw)))
-  dx = dirs[:, None, 0] * c + dirs[:, None, 1] * s        # (R, K)
-  dy = -dirs[:, None, 0] * s + dirs[:, None, 1] * c
-  ax, lx, hx, out_x = _slab(dx, o[:, 0], half[:, 0])
-  ay, ly, hy, out_y = _slab(dy, o[:, 1], half[:, 1])
+  c, s, o, half = c[:, None], s[:, None], o[:, None, :], half[:, None, :]
+  dx = dirs[None, :, 0] * c + dirs[None, :, 1] * s        # (K, R)
+  dy = -dirs[None, :, 0] * s + dirs[None, :, 1] * c
+  ax, lx, hx, out_x = _slab(dx, o[..., 0], half[..., 0])
+  ay, ly, hy, out_y = _slab(dy, o[..., 1], half[..., 1])
   # entry = the later of lx/ax, ly/ay; exit = the earlier of hx/ax, hy/ay
   x_enters = lx * ay > ly * ax
   ln, la = jnp.where(x_enters, lx, ly), jnp.where(x_enters, ax, ay)
@@ -75,8 +79,8 @@ def ray_boxes(origin: jax.Array, dirs: jax.Array, center: jax.Array,
 
 
 def _slab(d: jax.Array, o: jax.Array, half: jax.Array):
-  """The slab |x| <= half (K,) seen from local coordinate o (K,) along local
-  direction component d (R, K): (a, entry, exit, outside) with the entry
+  """The slab |x| <= half (K, 1) seen from local coordinate o (K, 1) along
+  local direction component d (K, R): (a, entry, exit, outside) with the entry
   and exit distances entry / a and exit / a, a = |d| >= 0. A ray parallel
   to the slab (a = 0) is inside it everywhere (entry -1, exit 1: -inf and
   +inf) or nowhere (outside)."""
@@ -95,12 +99,12 @@ def ray_circles(origin: jax.Array, dirs: jax.Array, center: jax.Array,
 
   Uses the perpendicular offset |cross(oc, d)| rather than b^2 - c, which in
   float32 loses millimetres to cancellation at a few metres' range.
-  Returns (R, K), +inf on a miss; from inside a circle, the exit distance.
+  Returns (K, R), +inf on a miss; from inside a circle, the exit distance.
   """
   oc = origin - center                                    # (K, 2)
-  b = dirs[:, None, 0] * oc[None, :, 0] + dirs[:, None, 1] * oc[None, :, 1]   # (R, K) = d . oc, no dot to fuse around
-  cr = dirs[:, None, 0] * oc[None, :, 1] - dirs[:, None, 1] * oc[None, :, 0]
-  disc = radius**2 - cr**2
+  b = dirs[None, :, 0] * oc[:, None, 0] + dirs[None, :, 1] * oc[:, None, 1]   # (K, R) = d . oc, no dot to fuse around
+  cr = dirs[None, :, 0] * oc[:, None, 1] - dirs[None, :, 1] * oc[:, None, 0]
+  disc = radius[:, None]**2 - cr**2
   sq = jnp.sqrt(jnp.maximum(disc, 0.0))
   t_near = -b - sq
   t_far = -b + sq

@@ -73,9 +73,9 @@ def _cast_dense(world: World, origin, z, angles, pos, half, yaw, live) -> jax.Ar
   dirs = _directions(angles)
   tb = geometry.ray_boxes(origin, dirs, pos, half, yaw)
   tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius)
-  tb = jnp.where(live, tb, jnp.inf)
-  tp = jnp.where(world.pillar_valid & (world.pillar_height > z), tp, jnp.inf)
-  return jnp.minimum(jnp.min(tb, -1, initial=jnp.inf), jnp.min(tp, -1, initial=jnp.inf))
+  tb = jnp.where(live[:, None], tb, jnp.inf)                # (K, R): the minimum over the major axis
+  tp = jnp.where((world.pillar_valid & (world.pillar_height > z))[:, None], tp, jnp.inf)
+  return jnp.minimum(jnp.min(tb, 0, initial=jnp.inf), jnp.min(tp, 0, initial=jnp.inf))
 
 
 def _directions(angles: jax.Array) -> jax.Array:
@@ -136,8 +136,8 @@ def _cast_scan(world: World, origin, z, angles, t, chunk: int) -> jax.Array:
 
     def box_step(b, c):
       pos, half, yaw, ok = c
-      tb = jnp.where(ok, geometry.ray_boxes(origin, dirs, pos, half, yaw), jnp.inf)
-      return jnp.minimum(b, jnp.min(tb, -1, initial=jnp.inf)), None
+      tb = jnp.where(ok[:, None], geometry.ray_boxes(origin, dirs, pos, half, yaw), jnp.inf)
+      return jnp.minimum(b, jnp.min(tb, 0, initial=jnp.inf)), None
 
     best, _ = jax.lax.scan(box_step, best, boxes)
   if world.num_pillars:
@@ -147,8 +147,8 @@ def _cast_scan(world: World, origin, z, angles, t, chunk: int) -> jax.Array:
 
     def pillar_step(b, c):
       pos, rad, ok = c
-      tp = jnp.where(ok, geometry.ray_circles(origin, dirs, pos, rad), jnp.inf)
-      return jnp.minimum(b, jnp.min(tp, -1, initial=jnp.inf)), None
+      tp = jnp.where(ok[:, None], geometry.ray_circles(origin, dirs, pos, rad), jnp.inf)
+      return jnp.minimum(b, jnp.min(tp, 0, initial=jnp.inf)), None
 
     best, _ = jax.lax.scan(pillar_step, best, pils)
   return best

@@ -176,11 +176,11 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
                                        "--variants", "default", "--out", o("mjx_levers_131k.json")])],
       "ll": [("lidar_levers", 240, ["-m", "eval.experiments.lidar_levers", "--lidar-batch", "262144",
                                     "--batch", "131072", "--repeats", "5",
-                                    "--variants", "default,four_div,no_boxes,no_pillars",
+                                    "--variants", "default,four_div,rows,no_boxes,no_pillars",
                                     "--out", o("lidar_levers.json")]),
              ("lidar_levers_barn", 240, ["-m", "eval.experiments.lidar_levers", "--lidar-batch", "0",
                                          "--batch", "0", "--barn-batch", "4096", "--repeats", "5",
-                                         "--variants", "default,four_div", "--out", o("lidar_levers_barn.json")])],
+                                         "--variants", "default,rows", "--out", o("lidar_levers_barn.json")])],
   }
 
 

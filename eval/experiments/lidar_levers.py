@@ -5,13 +5,15 @@ timed in turns (--repeats rounds), so the ratios share the machine's drift.
 
   python -m eval.experiments.lidar_levers [--lidar-batch 262144]
       [--batch 131072] [--barn-batch 0] [--repeats 5]
-      [--variants default,four_div,no_boxes,no_pillars] [--out FILE.json]
+      [--variants default,four_div,rows,no_boxes,no_pillars] [--out FILE.json]
 
 A variant is `default` (mjx_env.geometry as it is), `four_div` (the box
 test as slab quotients, four float32 divisions per ray and box: the test
-before its fractions were compared by cross-multiplying), `no_boxes` or
-`no_pillars` (that half of the test left out: what it costs, not a lidar
-anyone should use). Per variant and row: compile seconds, the median wall,
+before its fractions were compared by cross-multiplying), `rows` (the
+lidar before this round: (rays x obstacles) tests reduced over their minor
+axis, slab quotients, the rays' directions and the boxes' frames fused into
+the test), `no_boxes` or `no_pillars` (that half of the test left out: what
+it costs, not a lidar anyone should use). Per variant and row: compile seconds, the median wall,
 rays/s (lidar) or episode control steps/s (rollout) and the ratio to the
 first variant; against the first: the readings identical bit for bit and
 the largest difference (lidar), and the episodes identical in every column,
@@ -38,17 +40,21 @@ from eval.pipeline import spec as config_lib
 from mjx_env import NavEnv, geometry, sensors
 import policies
 
-VARIANTS = ("default", "four_div", "no_boxes", "no_pillars")
+VARIANTS = ("default", "four_div", "rows", "no_boxes", "no_pillars")
 
 
 def ray_boxes_four_div(origin, dirs, center, half, yaw):
-  """The box test as slab quotients: each slab's entry and exit divided out
-  (four divisions per ray and box), then compared."""
+  """The box test as slab quotients, (K, R) as geometry.ray_boxes: each
+  slab's entry and exit divided out (four divisions per ray and box), then
+  compared."""
   o = geometry.to_local(origin, center, yaw)
-  c, s = jnp.cos(yaw), jnp.sin(yaw)
-  dx = dirs[:, None, 0] * c + dirs[:, None, 1] * s
-  dy = -dirs[:, None, 0] * s + dirs[:, None, 1] * c
+  c, s = jnp.cos(yaw)[:, None], jnp.sin(yaw)[:, None]
+  dx = dirs[None, :, 0] * c + dirs[None, :, 1] * s
+  dy = -dirs[None, :, 0] * s + dirs[None, :, 1] * c
+  return _slab_quotients(dx, dy, o[:, None, :], half[:, None, :])
 
+
+def _slab_quotients(dx, dy, o, half):
   def slab(d, o, half):
     small = jnp.abs(d) < geometry._EPS
     inside = jnp.abs(o) <= half
@@ -59,29 +65,54 @@ def ray_boxes_four_div(origin, dirs, center, half, yaw):
     hi = jnp.where(small, jnp.where(inside, jnp.inf, -jnp.inf), jnp.maximum(t1, t2))
     return lo, hi
 
-  lo_x, hi_x = slab(dx, o[:, 0], half[:, 0])
-  lo_y, hi_y = slab(dy, o[:, 1], half[:, 1])
+  lo_x, hi_x = slab(dx, o[..., 0], half[..., 0])
+  lo_y, hi_y = slab(dy, o[..., 1], half[..., 1])
   tmin = jnp.maximum(lo_x, lo_y)
   tmax = jnp.minimum(hi_x, hi_y)
   hit = (tmax >= tmin) & (tmax >= 0.0)
   return jnp.where(hit, jnp.where(tmin >= 0.0, tmin, tmax), jnp.inf)
 
 
+def cast_dense_rows(world, origin, z, angles, pos, half, yaw, live):
+  """sensors._cast_dense before this round's levers: (R, K) tests with
+  the boxes' slab quotients, the minimum over K the minor axis, the rays'
+  directions and the boxes' frames fused into the test."""
+  dirs = jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1)
+  o = geometry.to_local(origin, pos, yaw)
+  c, s = jnp.cos(yaw), jnp.sin(yaw)
+  dx = dirs[:, None, 0] * c + dirs[:, None, 1] * s
+  dy = -dirs[:, None, 0] * s + dirs[:, None, 1] * c
+  tb = _slab_quotients(dx, dy, o, half)
+  oc = origin - world.pillar_pos
+  b = dirs[:, None, 0] * oc[None, :, 0] + dirs[:, None, 1] * oc[None, :, 1]
+  cr = dirs[:, None, 0] * oc[None, :, 1] - dirs[:, None, 1] * oc[None, :, 0]
+  disc = world.pillar_radius**2 - cr**2
+  sq = jnp.sqrt(jnp.maximum(disc, 0.0))
+  t_near, t_far = -b - sq, -b + sq
+  t = jnp.where(t_near >= 0.0, t_near, t_far)
+  tp = jnp.where((disc >= 0.0) & (t >= 0.0), t, jnp.inf)
+  tb = jnp.where(live, tb, jnp.inf)
+  tp = jnp.where(world.pillar_valid & (world.pillar_height > z), tp, jnp.inf)
+  return jnp.minimum(jnp.min(tb, -1, initial=jnp.inf), jnp.min(tp, -1, initial=jnp.inf))
+
+
 def _misses(origin, dirs, center, *rest):
-  return jnp.full((dirs.shape[0], center.shape[0]), jnp.inf, jnp.float32)
+  return jnp.full((center.shape[0], dirs.shape[0]), jnp.inf, jnp.float32)
 
 
 @contextlib.contextmanager
 def variant(name: str):
-  """mjx_env.geometry's ray tests as the variant has them, while a program
-  is traced (sensors.cast looks them up there at trace time)."""
+  """The lidar's ray tests as the variant has them, while a program is
+  traced (sensors.cast looks them up at trace time)."""
+  global VARIANT
   if name not in VARIANTS:
     raise ValueError(f"variant {name!r}: expected one of {', '.join(VARIANTS)}")
-  global VARIANT
-  kept = geometry.ray_boxes, geometry.ray_circles
+  kept = geometry.ray_boxes, geometry.ray_circles, sensors._cast_dense
   VARIANT = name
   if name == "four_div":
     geometry.ray_boxes = ray_boxes_four_div
+  elif name == "rows":
+    sensors._cast_dense = cast_dense_rows
   elif name == "no_boxes":
     geometry.ray_boxes = _misses
   elif name == "no_pillars":
@@ -89,7 +120,7 @@ def variant(name: str):
   try:
     yield
   finally:
-    geometry.ray_boxes, geometry.ray_circles = kept
+    geometry.ray_boxes, geometry.ray_circles, sensors._cast_dense = kept
 
 
 def _lidar_program(spec: config_lib.RunSpec, batch: int):
@@ -198,8 +229,8 @@ def parser():
   ap.add_argument("--barn-batch", type=int, default=0, help="worlds of the BARN lidar row (default 0: none)")
   ap.add_argument("--batch", type=int, default=64, help="worlds of the planar rollout row (default 64; 0: none)")
   ap.add_argument("--repeats", type=int, default=5, help="timed rounds after the compiles; medians (default 5)")
-  ap.add_argument("--variants", default="default,four_div",
-                  help=f"comma list from {', '.join(VARIANTS)}, the first the reference (default: default,four_div)")
+  ap.add_argument("--variants", default="default,rows",
+                  help=f"comma list from {', '.join(VARIANTS)}, the first the reference (default: default,rows)")
   ap.add_argument("--out", default=None, help="JSON file for the rows, with versions and device")
   ap.add_argument("--hlo", default=None, help="directory for each lidar program's optimized HLO text")
   return ap
