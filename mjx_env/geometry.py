@@ -3,11 +3,13 @@ circles, signed distances from a point to boxes and circles.
 
 Obstacles are floor-standing prisms: an oriented box or a vertical cylinder
 (a "pillar") from z = 0 up to its height. A horizontal ray at height z sees an
-obstacle iff z < height. Everything is vectorised over obstacles (K) and rays
-(R) as dense (K, R) arrays, rays the minor axis: a caller's minimum over the
-obstacles is then a reduction over the major axis, elementwise across rays
-(XLA:CPU vectorises it over the rays; over K minor, a handful of obstacles
-per row, it ran the circle test's square roots 2.5x slower).
+obstacle iff z < height. Everything is vectorised over rays (R) and obstacles
+(K) as dense arrays: (R, K), or with rays_minor=True (K, R). The caller's
+minimum over the obstacles is then a reduction over the minor axis or over
+the major one, elementwise across rays. Which is faster is the compiler's:
+XLA:CPU vectorises the second over the rays (over a minor axis of a handful
+of obstacles it ran the circle test's square roots 2.5x slower); XLA:GPU
+runs the first at twice the rate (mjx_env/sensors.py picks per platform).
 
 Misses are +inf, never NaN: rays exactly along a box face or tangent to a
 circle are handled by explicit branches (see tests/test_geometry.py).
@@ -35,7 +37,7 @@ def to_local(p: jax.Array, center: jax.Array, yaw: jax.Array) -> jax.Array:
 
 
 def ray_boxes(origin: jax.Array, dirs: jax.Array, center: jax.Array,
-              half: jax.Array, yaw: jax.Array) -> jax.Array:
+              half: jax.Array, yaw: jax.Array, rays_minor: bool = False) -> jax.Array:
   """Distance along unit rays to oriented boxes (slab method).
 
   Args:
@@ -43,7 +45,8 @@ def ray_boxes(origin: jax.Array, dirs: jax.Array, center: jax.Array,
     dirs: unit directions (R, 2).
     center, half, yaw: boxes, (K, 2), (K, 2), (K,).
   Returns:
-    (K, R) distance >= 0 to the first surface crossing, +inf on a miss. From
+    (R, K) distance >= 0 to the first surface crossing ((K, R) with
+    rays_minor), +inf on a miss. From
     inside a box the exit distance is returned (as MuJoCo's mj_ray does).
 
   Each slab's entry and exit are kept as fractions n / a over a = |d| >= 0,
@@ -55,15 +58,16 @@ def ray_boxes(origin: jax.Array, dirs: jax.Array, center: jax.Array,
   within one float32 ulp and hit the same boxes (tests/test_geometry.py):
   XLA contracts each program's multiply-adds its own way.
   """
-  # Each axis as its own (K, R) expression, no (K, R, 2) stack reduced over
+  # Each axis as its own (R, K) expression, no (R, K, 2) stack reduced over
   # its last axis: nothing but the caller's minimum over K reads an
   # intermediate back, so the whole test fuses into that minimum.
   # The boxes' frames computed once, apart (an optimization barrier): fused
-  # into the (K, R) test, each pair would take its own cosine and sine.
+  # into the (R, K) test, each pair would take its own cosine and sine.
   o, c, s = jax.lax.optimization_barrier((to_local(origin, center, yaw), jnp.cos(yaw), jnp.sin(yaw)))
-  c, s, o, half = c[:, None], s[:, None], o[:, None, :], half[:, None, :]
-  dx = dirs[None, :, 0] * c + dirs[None, :, 1] * s        # (K, R)
-  dy = -dirs[None, :, 0] * s + dirs[None, :, 1] * c
+  ray, box = _axes(rays_minor)
+  c, s, o, half = box(c), box(s), box(o), box(half)
+  dx = ray(dirs[:, 0]) * c + ray(dirs[:, 1]) * s          # (R, K) or (K, R)
+  dy = -ray(dirs[:, 0]) * s + ray(dirs[:, 1]) * c
   ax, lx, hx, out_x = _slab(dx, o[..., 0], half[..., 0])
   ay, ly, hy, out_y = _slab(dy, o[..., 1], half[..., 1])
   # entry = the later of lx/ax, ly/ay; exit = the earlier of hx/ax, hy/ay
@@ -78,9 +82,18 @@ def ray_boxes(origin: jax.Array, dirs: jax.Array, center: jax.Array,
   return jnp.where(hit, t, INF)
 
 
+def _axes(rays_minor: bool):
+  """Broadcasts of a per-ray (R, ...) and a per-obstacle (K, ...) array to
+  the test's (R, K, ...) or, rays_minor, (K, R, ...)."""
+  if rays_minor:
+    return (lambda x: x[None]), (lambda x: x[:, None])
+  return (lambda x: x[:, None]), (lambda x: x[None])
+
+
 def _slab(d: jax.Array, o: jax.Array, half: jax.Array):
-  """The slab |x| <= half (K, 1) seen from local coordinate o (K, 1) along
-  local direction component d (K, R): (a, entry, exit, outside) with the entry
+  """The slab |x| <= half seen from local coordinate o along local
+  direction component d (the test's shape, o and half broadcast to it):
+  (a, entry, exit, outside) with the entry
   and exit distances entry / a and exit / a, a = |d| >= 0. A ray parallel
   to the slab (a = 0) is inside it everywhere (entry -1, exit 1: -inf and
   +inf) or nowhere (outside)."""
@@ -94,17 +107,20 @@ def _slab(d: jax.Array, o: jax.Array, half: jax.Array):
 
 
 def ray_circles(origin: jax.Array, dirs: jax.Array, center: jax.Array,
-                radius: jax.Array) -> jax.Array:
+                radius: jax.Array, rays_minor: bool = False) -> jax.Array:
   """Distance along unit rays (R, 2) from origin (2,) to circles (K, 2), (K,).
 
   Uses the perpendicular offset |cross(oc, d)| rather than b^2 - c, which in
   float32 loses millimetres to cancellation at a few metres' range.
-  Returns (K, R), +inf on a miss; from inside a circle, the exit distance.
+  Returns (R, K) ((K, R) with rays_minor), +inf on a miss; from inside a
+  circle, the exit distance.
   """
-  oc = origin - center                                    # (K, 2)
-  b = dirs[None, :, 0] * oc[:, None, 0] + dirs[None, :, 1] * oc[:, None, 1]   # (K, R) = d . oc, no dot to fuse around
-  cr = dirs[None, :, 0] * oc[:, None, 1] - dirs[None, :, 1] * oc[:, None, 0]
-  disc = radius[:, None]**2 - cr**2
+  ray, circle = _axes(rays_minor)
+  oc = circle(origin - center)                            # (1, K, 2) or (K, 1, 2)
+  dx, dy = ray(dirs[:, 0]), ray(dirs[:, 1])
+  b = dx * oc[..., 0] + dy * oc[..., 1]                   # d . oc, no dot to fuse around
+  cr = dx * oc[..., 1] - dy * oc[..., 0]
+  disc = circle(radius)**2 - cr**2
   sq = jnp.sqrt(jnp.maximum(disc, 0.0))
   t_near = -b - sq
   t_far = -b + sq

@@ -67,15 +67,34 @@ def cast(world: World, origin: jax.Array, z: float, angles: jax.Array,
                      world.box_valid & (world.box_height > z))
 
 
+# Where the rays are the tests' minor axis (geometry's rays_minor), by
+# platform: XLA:CPU vectorises the minimum over obstacles across the rays
+# (2.7x the clutter scan's rate on 2 cores), XLA:GPU runs the minimum over a
+# minor axis of obstacles at twice the rate in the planar rollout (one H200;
+# BENCHMARKS.md, "The lidar's tests by platform").
+RAYS_MINOR = {"cpu": True, "default": False}
+
+
 def _cast_dense(world: World, origin, z, angles, pos, half, yaw, live) -> jax.Array:
   """Every ray against the boxes (pos, half, yaw, live: (K, ...)) and every
-  pillar at once: cast's expression, which cast_near shares for its bits."""
+  pillar at once: cast's expression, which cast_near shares for its bits.
+  The tests' layout is the platform's (RAYS_MINOR), chosen where the
+  program is compiled."""
   dirs = _directions(angles)
-  tb = geometry.ray_boxes(origin, dirs, pos, half, yaw)
-  tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius)
-  tb = jnp.where(live[:, None], tb, jnp.inf)                # (K, R): the minimum over the major axis
-  tp = jnp.where((world.pillar_valid & (world.pillar_height > z))[:, None], tp, jnp.inf)
-  return jnp.minimum(jnp.min(tb, 0, initial=jnp.inf), jnp.min(tp, 0, initial=jnp.inf))
+  pillars = world.pillar_valid & (world.pillar_height > z)
+
+  def dense(rays_minor: bool):
+    def f():
+      tb = geometry.ray_boxes(origin, dirs, pos, half, yaw, rays_minor)
+      tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius, rays_minor)
+      lb, lp, k = (live[:, None], pillars[:, None], 0) if rays_minor else (live, pillars, -1)
+      tb, tp = jnp.where(lb, tb, jnp.inf), jnp.where(lp, tp, jnp.inf)
+      return jnp.minimum(jnp.min(tb, k, initial=jnp.inf), jnp.min(tp, k, initial=jnp.inf))   # over k, the obstacles
+    return f
+
+  default = RAYS_MINOR.get("default", False)
+  by = {p: dense(v) for p, v in RAYS_MINOR.items() if p != "default" and v != default}
+  return jax.lax.platform_dependent(default=dense(default), **by) if by else dense(default)()
 
 
 def _directions(angles: jax.Array) -> jax.Array:
@@ -136,8 +155,8 @@ def _cast_scan(world: World, origin, z, angles, t, chunk: int) -> jax.Array:
 
     def box_step(b, c):
       pos, half, yaw, ok = c
-      tb = jnp.where(ok[:, None], geometry.ray_boxes(origin, dirs, pos, half, yaw), jnp.inf)
-      return jnp.minimum(b, jnp.min(tb, 0, initial=jnp.inf)), None
+      tb = jnp.where(ok, geometry.ray_boxes(origin, dirs, pos, half, yaw), jnp.inf)
+      return jnp.minimum(b, jnp.min(tb, -1, initial=jnp.inf)), None
 
     best, _ = jax.lax.scan(box_step, best, boxes)
   if world.num_pillars:
@@ -147,8 +166,8 @@ def _cast_scan(world: World, origin, z, angles, t, chunk: int) -> jax.Array:
 
     def pillar_step(b, c):
       pos, rad, ok = c
-      tp = jnp.where(ok[:, None], geometry.ray_circles(origin, dirs, pos, rad), jnp.inf)
-      return jnp.minimum(b, jnp.min(tp, 0, initial=jnp.inf)), None
+      tp = jnp.where(ok, geometry.ray_circles(origin, dirs, pos, rad), jnp.inf)
+      return jnp.minimum(b, jnp.min(tp, -1, initial=jnp.inf)), None
 
     best, _ = jax.lax.scan(pillar_step, best, pils)
   return best

@@ -5,15 +5,17 @@ timed in turns (--repeats rounds), so the ratios share the machine's drift.
 
   python -m eval.experiments.lidar_levers [--lidar-batch 262144]
       [--batch 131072] [--barn-batch 0] [--repeats 5]
-      [--variants default,four_div,rows,no_boxes,no_pillars] [--out FILE.json]
+      [--variants default,rows,rays_minor,rays_major,four_div] [--out FILE.json]
 
 A variant is `default` (mjx_env.geometry as it is), `four_div` (the box
 test as slab quotients, four float32 divisions per ray and box: the test
 before its fractions were compared by cross-multiplying), `rows` (the
 lidar before this round: (rays x obstacles) tests reduced over their minor
 axis, slab quotients, the rays' directions and the boxes' frames fused into
-the test), `no_boxes` or `no_pillars` (that half of the test left out: what
-it costs, not a lidar anyone should use). Per variant and row: compile seconds, the median wall,
+the test), `rays_minor` or `rays_major` (the tests as (obstacles x rays)
+or (rays x obstacles) on every platform, where the default picks one per
+platform: mjx_env.sensors.RAYS_MINOR), `no_boxes` or `no_pillars` (that
+half of the test left out: what it costs, not a lidar anyone should use). Per variant and row: compile seconds, the median wall,
 rays/s (lidar) or episode control steps/s (rollout) and the ratio to the
 first variant; against the first: the readings identical bit for bit and
 the largest difference (lidar), and the episodes identical in every column,
@@ -40,18 +42,19 @@ from eval.pipeline import spec as config_lib
 from mjx_env import NavEnv, geometry, sensors
 import policies
 
-VARIANTS = ("default", "four_div", "rows", "no_boxes", "no_pillars")
+VARIANTS = ("default", "four_div", "rows", "rays_minor", "rays_major", "no_boxes", "no_pillars")
 
 
-def ray_boxes_four_div(origin, dirs, center, half, yaw):
-  """The box test as slab quotients, (K, R) as geometry.ray_boxes: each
+def ray_boxes_four_div(origin, dirs, center, half, yaw, rays_minor=False):
+  """The box test as slab quotients, laid out as geometry.ray_boxes: each
   slab's entry and exit divided out (four divisions per ray and box), then
   compared."""
-  o = geometry.to_local(origin, center, yaw)
-  c, s = jnp.cos(yaw)[:, None], jnp.sin(yaw)[:, None]
-  dx = dirs[None, :, 0] * c + dirs[None, :, 1] * s
-  dy = -dirs[None, :, 0] * s + dirs[None, :, 1] * c
-  return _slab_quotients(dx, dy, o[:, None, :], half[:, None, :])
+  ray, box = geometry._axes(rays_minor)
+  o = box(geometry.to_local(origin, center, yaw))
+  c, s = box(jnp.cos(yaw)), box(jnp.sin(yaw))
+  dx = ray(dirs[:, 0]) * c + ray(dirs[:, 1]) * s
+  dy = -ray(dirs[:, 0]) * s + ray(dirs[:, 1]) * c
+  return _slab_quotients(dx, dy, o, box(half))
 
 
 def _slab_quotients(dx, dy, o, half):
@@ -96,8 +99,11 @@ def cast_dense_rows(world, origin, z, angles, pos, half, yaw, live):
   return jnp.minimum(jnp.min(tb, -1, initial=jnp.inf), jnp.min(tp, -1, initial=jnp.inf))
 
 
-def _misses(origin, dirs, center, *rest):
-  return jnp.full((center.shape[0], dirs.shape[0]), jnp.inf, jnp.float32)
+def _misses(origin, dirs, center, *rest, rays_minor=False):
+  if rest and isinstance(rest[-1], bool):   # the tests' rays_minor, passed by position
+    rays_minor = rest[-1]
+  shape = (center.shape[0], dirs.shape[0]) if rays_minor else (dirs.shape[0], center.shape[0])
+  return jnp.full(shape, jnp.inf, jnp.float32)
 
 
 @contextlib.contextmanager
@@ -107,9 +113,11 @@ def variant(name: str):
   global VARIANT
   if name not in VARIANTS:
     raise ValueError(f"variant {name!r}: expected one of {', '.join(VARIANTS)}")
-  kept = geometry.ray_boxes, geometry.ray_circles, sensors._cast_dense
+  kept = geometry.ray_boxes, geometry.ray_circles, sensors._cast_dense, sensors.RAYS_MINOR
   VARIANT = name
-  if name == "four_div":
+  if name in ("rays_minor", "rays_major"):
+    sensors.RAYS_MINOR = {"default": name == "rays_minor"}
+  elif name == "four_div":
     geometry.ray_boxes = ray_boxes_four_div
   elif name == "rows":
     sensors._cast_dense = cast_dense_rows
@@ -120,7 +128,7 @@ def variant(name: str):
   try:
     yield
   finally:
-    geometry.ray_boxes, geometry.ray_circles, sensors._cast_dense = kept
+    geometry.ray_boxes, geometry.ray_circles, sensors._cast_dense, sensors.RAYS_MINOR = kept
 
 
 def _lidar_program(spec: config_lib.RunSpec, batch: int):
@@ -140,7 +148,10 @@ def _lidar_program(spec: config_lib.RunSpec, batch: int):
     os.makedirs(HLO_DIR, exist_ok=True)
     name = f"lidar_{spec.scenario}_{batch}_{VARIANT}.hlo.txt"
     results.write_text(os.path.join(HLO_DIR, name), scan.lower(worlds, 0.0).compile().as_text())
-  return (lambda i=0: np.asarray(jax.block_until_ready(scan(worlds, 0.01 * i)))), lid.num_rays, prims
+  def call(i=0):   # the readings come back to the host for the first call only, not in a timing
+    out = jax.block_until_ready(scan(worlds, 0.01 * i))
+    return np.asarray(out) if i == 0 else None
+  return call, lid.num_rays, prims
 
 
 def _rollout_program(spec: config_lib.RunSpec, batch: int):
