@@ -8,8 +8,9 @@ obstacle iff z < height. Everything is vectorised over rays (R) and obstacles
 minimum over the obstacles is then a reduction over the minor axis or over
 the major one, elementwise across rays. Which is faster is the compiler's:
 XLA:CPU vectorises the second over the rays (over a minor axis of a handful
-of obstacles it ran the circle test's square roots 2.5x slower); XLA:GPU
-runs the first at twice the rate (mjx_env/sensors.py picks per platform).
+of obstacles it ran the circle test's square roots 2.5x slower); on one
+H200 the planar rollout ran at twice the rate with the first
+(mjx_env/sensors.py picks per platform).
 
 Misses are +inf, never NaN: rays exactly along a box face or tangent to a
 circle are handled by explicit branches (see tests/test_geometry.py).

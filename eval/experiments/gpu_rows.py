@@ -46,10 +46,11 @@ Parts (`--parts list` prints them with their commands):
   lv   MJX's levers paired on the same 32,768 worlds (physics dt, solver and
        line-search iterations, the model's flags as compiled), then MJX at
        131,072 worlds (BENCHMARKS.md, "MJX's levers paired on one H100")
-  ll   the lidar's box test against its four-division form, and each half
-       of the test, alone at 262,144 worlds and in the planar rollout at
-       131,072, then on BARN at 4,096 (BENCHMARKS.md, "The lidar's box test
-       without its divisions")
+  ll   the lidar against the build before its levers (variant rows) in the
+       planar rollout at 131,072 worlds; alone at 262,144 worlds against
+       that, its four-division box test, the other layout and each half of
+       the test; then on BARN at 4,096 (BENCHMARKS.md, "The lidar's tests
+       by platform")
 """
 from __future__ import annotations
 
@@ -174,9 +175,12 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
                                      "--out", o("mjx_levers_dt.json")]),
              ("mjx_levers_131k", 300, ["-m", "eval.experiments.mjx_levers", "--batch", "131072", "--repeats", "2",
                                        "--variants", "default", "--out", o("mjx_levers_131k.json")])],
-      "ll": [("lidar_levers", 240, ["-m", "eval.experiments.lidar_levers", "--lidar-batch", "262144",
-                                    "--batch", "131072", "--repeats", "5",
-                                    "--variants", "default,four_div,rows,no_boxes,no_pillars",
+      "ll": [("lidar_levers_rollout", 200, ["-m", "eval.experiments.lidar_levers", "--lidar-batch", "0",
+                                            "--batch", "131072", "--repeats", "3", "--variants", "default,rows",
+                                            "--out", o("lidar_levers_rollout.json")]),
+             ("lidar_levers", 150, ["-m", "eval.experiments.lidar_levers", "--lidar-batch", "262144",
+                                    "--batch", "0", "--repeats", "7",
+                                    "--variants", "default,rows,four_div,rays_minor,no_boxes,no_pillars",
                                     "--out", o("lidar_levers.json")]),
              ("lidar_levers_barn", 240, ["-m", "eval.experiments.lidar_levers", "--lidar-batch", "0",
                                          "--batch", "0", "--barn-batch", "4096", "--repeats", "5",
