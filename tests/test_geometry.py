@@ -104,3 +104,23 @@ def test_box_fractions_give_the_slab_quotients():
   assert (np.isfinite(a) == np.isfinite(b)).all()
   hit = np.isfinite(b)
   assert np.abs(a[hit].view(np.int32) - b[hit].view(np.int32)).max() <= 1
+
+
+def test_both_layouts_read_the_same():
+  """The (obstacles x rays) layout the CPU compiles and the (rays x
+  obstacles) one of other platforms: the same hits, distances within one
+  float32 ulp (sensors.RAYS_MINOR picks per platform)."""
+  rng = np.random.default_rng(5)
+  dirs = _dirs(np.linspace(0.0, 2 * np.pi, 120, endpoint=False))
+  origin = jnp.asarray(rng.uniform(-1, 1, 2), jnp.float32)
+  c = jnp.asarray(rng.uniform(-3, 3, (20, 2)), jnp.float32)
+  h = jnp.asarray(rng.uniform(0.05, 1.0, (20, 2)), jnp.float32)
+  y = jnp.asarray(rng.uniform(-3, 3, 20), jnp.float32)
+  r = jnp.asarray(rng.uniform(0.05, 0.6, 20), jnp.float32)
+  for minor, major in ((geometry.ray_boxes(origin, dirs, c, h, y, True), geometry.ray_boxes(origin, dirs, c, h, y)),
+                       (geometry.ray_circles(origin, dirs, c, r, True), geometry.ray_circles(origin, dirs, c, r))):
+    a, b = np.asarray(minor), np.asarray(major).T
+    assert a.shape == (20, 120) and np.isfinite(b).mean() > 0.02
+    assert (np.isfinite(a) == np.isfinite(b)).all()
+    hit = np.isfinite(b)
+    assert np.abs(a[hit].view(np.int32) - b[hit].view(np.int32)).max() <= 1
