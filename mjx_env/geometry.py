@@ -47,39 +47,23 @@ def ray_boxes(origin: jax.Array, dirs: jax.Array, center: jax.Array,
     center, half, yaw: boxes, (K, 2), (K, 2), (K,).
   Returns:
     (R, K) distance >= 0 to the first surface crossing ((K, R) with
-    rays_minor), +inf on a miss. From
-    inside a box the exit distance is returned (as MuJoCo's mj_ray does).
-
-  Each slab's entry and exit are kept as fractions n / a over a = |d| >= 0,
-  compared by cross-multiplying, and only the distance returned is divided
-  out: one division per ray and box where the slab quotients took four. The
-  distance is the quotient the slabs give for the face the comparisons pick
-  (a near tie between two faces' quotients, a ray through a corner, can pick
-  the other: the same distance to rounding). Compiled, the two forms agree
-  within one float32 ulp and hit the same boxes (tests/test_geometry.py):
-  XLA contracts each program's multiply-adds its own way.
+    rays_minor), +inf on a miss. From inside a box the exit distance is
+    returned (as MuJoCo's mj_ray does).
   """
-  # Each axis as its own (R, K) expression, no (R, K, 2) stack reduced over
-  # its last axis: nothing but the caller's minimum over K reads an
-  # intermediate back, so the whole test fuses into that minimum.
-  # The boxes' frames computed once, apart (an optimization barrier): fused
-  # into the (R, K) test, each pair would take its own cosine and sine.
-  o, c, s = jax.lax.optimization_barrier((to_local(origin, center, yaw), jnp.cos(yaw), jnp.sin(yaw)))
+  # Each axis's slab as its own (R, K) expression, no (R, K, 2) stack reduced
+  # over its last axis: nothing but the caller's minimum over K reads an
+  # intermediate back, so the whole test can fuse into that minimum.
   ray, box = _axes(rays_minor)
-  c, s, o, half = box(c), box(s), box(o), box(half)
+  o = box(to_local(origin, center, yaw))                  # (1, K, 2) or (K, 1, 2)
+  c, s, half = box(jnp.cos(yaw)), box(jnp.sin(yaw)), box(half)
   dx = ray(dirs[:, 0]) * c + ray(dirs[:, 1]) * s          # (R, K) or (K, R)
   dy = -ray(dirs[:, 0]) * s + ray(dirs[:, 1]) * c
-  ax, lx, hx, out_x = _slab(dx, o[..., 0], half[..., 0])
-  ay, ly, hy, out_y = _slab(dy, o[..., 1], half[..., 1])
-  # entry = the later of lx/ax, ly/ay; exit = the earlier of hx/ax, hy/ay
-  x_enters = lx * ay > ly * ax
-  ln, la = jnp.where(x_enters, lx, ly), jnp.where(x_enters, ax, ay)
-  x_exits = hx * ay < hy * ax
-  hn, ha = jnp.where(x_exits, hx, hy), jnp.where(x_exits, ax, ay)
-  # exit >= entry and exit >= 0; from inside (entry < 0) the exit
-  hit = (hn * la >= ln * ha) & (hn >= 0.0) & ~(out_x | out_y)
-  ahead = ln >= 0.0
-  t = jnp.where(ahead, ln, hn) / jnp.where(ahead, la, ha)
+  lo_x, hi_x = _slab(dx, o[..., 0], half[..., 0])
+  lo_y, hi_y = _slab(dy, o[..., 1], half[..., 1])
+  tmin = jnp.maximum(lo_x, lo_y)
+  tmax = jnp.minimum(hi_x, hi_y)
+  hit = (tmax >= tmin) & (tmax >= 0.0)
+  t = jnp.where(tmin >= 0.0, tmin, tmax)
   return jnp.where(hit, t, INF)
 
 
@@ -92,19 +76,18 @@ def _axes(rays_minor: bool):
 
 
 def _slab(d: jax.Array, o: jax.Array, half: jax.Array):
-  """The slab |x| <= half seen from local coordinate o along local
-  direction component d (the test's shape, o and half broadcast to it):
-  (a, entry, exit, outside) with the entry
-  and exit distances entry / a and exit / a, a = |d| >= 0. A ray parallel
-  to the slab (a = 0) is inside it everywhere (entry -1, exit 1: -inf and
-  +inf) or nowhere (outside)."""
+  """Entry and exit distances of rays of local direction component d
+  through the slab |x| <= half from local coordinate o (o and half
+  broadcast to d's shape); a ray parallel to the slab is inside it
+  everywhere or nowhere."""
   small = jnp.abs(d) < _EPS
   inside = jnp.abs(o) <= half
-  so = jnp.where(d < 0.0, -o, o)        # o along d's sign: exact
-  a = jnp.where(small, 0.0, jnp.abs(d))
-  lo = jnp.where(small, -1.0, -half - so)
-  hi = jnp.where(small, 1.0, half - so)
-  return a, lo, hi, small & ~inside
+  safe = jnp.where(small, 1.0, d)
+  t1 = (-half - o) / safe
+  t2 = (half - o) / safe
+  lo = jnp.where(small, jnp.where(inside, -INF, INF), jnp.minimum(t1, t2))
+  hi = jnp.where(small, jnp.where(inside, INF, -INF), jnp.maximum(t1, t2))
+  return lo, hi
 
 
 def ray_circles(origin: jax.Array, dirs: jax.Array, center: jax.Array,

@@ -80,11 +80,11 @@ def _cast_dense(world: World, origin, z, angles, pos, half, yaw, live) -> jax.Ar
   pillar at once: cast's expression, which cast_near shares for its bits.
   The tests' layout is the platform's (RAYS_MINOR), chosen where the
   program is compiled."""
-  dirs = _directions(angles)
   pillars = world.pillar_valid & (world.pillar_height > z)
 
   def dense(rays_minor: bool):
     def f():
+      dirs = _directions(angles, barrier=rays_minor)
       tb = geometry.ray_boxes(origin, dirs, pos, half, yaw, rays_minor)
       tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius, rays_minor)
       lb, lp, k = (live[:, None], pillars[:, None], 0) if rays_minor else (live, pillars, -1)
@@ -97,11 +97,15 @@ def _cast_dense(world: World, origin, z, angles, pos, half, yaw, live) -> jax.Ar
   return jax.lax.platform_dependent(default=dense(default), **by) if by else dense(default)()
 
 
-def _directions(angles: jax.Array) -> jax.Array:
-  """Unit ray directions (R, 2), computed once, apart (an optimization
-  barrier): fused into a (rays x obstacles) test, each pair would take its
-  own cosine and sine of the ray's angle."""
-  return jax.lax.optimization_barrier(jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1))
+def _directions(angles: jax.Array, barrier: bool = False) -> jax.Array:
+  """Unit ray directions (R, 2). With `barrier`, computed once, apart (an
+  optimization barrier): XLA:CPU fused them into the (obstacles x rays)
+  test, each pair taking its own cosine and sine of the ray's angle (0.25x
+  the scan's rate on 2 cores). On one H200 the barriers tried on the (rays
+  x obstacles) scan, this and one on the boxes' frames, cost it 6%, so only
+  the CPU's layout has this one."""
+  dirs = jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1)
+  return jax.lax.optimization_barrier(dirs) if barrier else dirs
 
 
 def cast_near(world: World, index, origin: jax.Array, z: float, angles: jax.Array,

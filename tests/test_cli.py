@@ -237,8 +237,8 @@ def test_lidar_levers_variants(capsys):
   err = capsys.readouterr().err.strip()
   assert len(err.splitlines()) == 1 and "no_such" in err, err
   kept = geometry.ray_boxes
-  with lidar_levers.variant("four_div"):
-    assert geometry.ray_boxes is lidar_levers.ray_boxes_four_div
+  with lidar_levers.variant("fractions"):
+    assert geometry.ray_boxes is lidar_levers.ray_boxes_fractions
   assert geometry.ray_boxes is kept
 
 

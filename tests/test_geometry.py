@@ -82,22 +82,22 @@ def test_scan_edge_cases(robot, case):
 
 
 def test_box_fractions_give_the_slab_quotients():
-  """ray_boxes compares each slab's entry and exit as fractions and divides
-  only the distance it returns: the same boxes hit as the four-division
-  slab test, the same distances within one float32 ulp, on random boxes,
-  axis-aligned walls, rays along their axes and origins inside boxes."""
-  from eval.experiments.lidar_levers import ray_boxes_four_div
+  """lidar_levers' `fractions` variant (each slab's entry and exit compared
+  as fractions, one division per ray and box) pairs against the slab
+  quotients on the premise that it reads what they read: the same boxes
+  hit, distances within one float32 ulp, on random boxes, axis-aligned
+  walls, rays along their axes and origins inside boxes."""
+  from eval.experiments.lidar_levers import ray_boxes_fractions
   rng = np.random.default_rng(3)
   ang = np.linspace(0.0, 2 * np.pi, 90, endpoint=False)
-  ang[:4] = [0.0, np.pi / 2, np.pi, -np.pi / 2]
   dirs = _dirs(ang)
   dirs = dirs.at[:4].set(jnp.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]))
   k = 32
   center = jnp.asarray(rng.uniform(-3, 3, (k, 2)), jnp.float32)
   half = jnp.asarray(rng.uniform(0.05, 1.5, (k, 2)), jnp.float32)
   yaw = jnp.asarray(np.where(np.arange(k) % 3 == 0, 0.0, rng.uniform(-3, 3, k)), jnp.float32)
-  f_new, f_old = jax.jit(jax.vmap(geometry.ray_boxes, (0, None, None, None, None))), \
-      jax.jit(jax.vmap(ray_boxes_four_div, (0, None, None, None, None)))
+  f_new, f_old = (jax.jit(jax.vmap(f, (0, None, None, None, None)))
+                  for f in (ray_boxes_fractions, geometry.ray_boxes))
   origins = jnp.concatenate([jnp.asarray(rng.uniform(-3, 3, (60, 2)), jnp.float32), center[:4]])
   a, b = np.asarray(f_new(origins, dirs, center, half, yaw)), np.asarray(f_old(origins, dirs, center, half, yaw))
   assert np.isfinite(b).mean() > 0.05

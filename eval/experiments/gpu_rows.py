@@ -48,9 +48,9 @@ Parts (`--parts list` prints them with their commands):
        131,072 worlds (BENCHMARKS.md, "MJX's levers paired on one H100")
   ll   the lidar against the build before its levers (variant rows) in the
        planar rollout at 131,072 worlds; alone at 262,144 worlds against
-       that, its four-division box test, the other layout and each half of
-       the test; then on BARN at 4,096 (BENCHMARKS.md, "The lidar's tests
-       by platform")
+       that, the CPU's layout, the levers tried and each half of the test;
+       then on BARN at 4,096 (BENCHMARKS.md, "The lidar's tests by
+       platform")
 """
 from __future__ import annotations
 
@@ -180,7 +180,7 @@ def _parts(out: str) -> dict[str, list[tuple[str, int, list[str]]]]:
                                             "--out", o("lidar_levers_rollout.json")]),
              ("lidar_levers", 150, ["-m", "eval.experiments.lidar_levers", "--lidar-batch", "262144",
                                     "--batch", "0", "--repeats", "7",
-                                    "--variants", "default,rows,four_div,rays_minor,no_boxes,no_pillars",
+                                    "--variants", "default,rows,rays_minor,fractions,barriers,no_boxes,no_pillars",
                                     "--out", o("lidar_levers.json")]),
              ("lidar_levers_barn", 240, ["-m", "eval.experiments.lidar_levers", "--lidar-batch", "0",
                                          "--batch", "0", "--barn-batch", "4096", "--repeats", "5",

@@ -5,17 +5,17 @@ timed in turns (--repeats rounds), so the ratios share the machine's drift.
 
   python -m eval.experiments.lidar_levers [--lidar-batch 262144]
       [--batch 131072] [--barn-batch 0] [--repeats 5]
-      [--variants default,rows,rays_minor,rays_major,four_div] [--out FILE.json]
+      [--variants default,rows,rays_minor,fractions,barriers] [--out FILE.json]
 
-A variant is `default` (mjx_env.geometry as it is), `four_div` (the box
-test as slab quotients, four float32 divisions per ray and box: the test
-before its fractions were compared by cross-multiplying), `rows` (the
-lidar before this round: (rays x obstacles) tests reduced over their minor
-axis, slab quotients, the rays' directions and the boxes' frames fused into
-the test), `rays_minor` or `rays_major` (the tests as (obstacles x rays)
-or (rays x obstacles) on every platform, where the default picks one per
-platform: mjx_env.sensors.RAYS_MINOR), `no_boxes` or `no_pillars` (that
-half of the test left out: what it costs, not a lidar anyone should use). Per variant and row: compile seconds, the median wall,
+A variant is `default` (mjx_env as it is: the tests laid out per platform,
+sensors.RAYS_MINOR), `rows` (the lidar of the build before these levers,
+cd5ca4d: (rays x obstacles) everywhere), `rays_minor` (the CPU's
+(obstacles x rays) layout on every platform), `fractions` (the box test's
+slabs compared as fractions, one division per ray and box: tried),
+`barriers` (the boxes' frames and the rays' directions behind optimization
+barriers on every layout: tried), `no_boxes` or `no_pillars` (that half of
+the test left out: what it costs, not a lidar anyone should use).
+Per variant and row: compile seconds, the median wall,
 rays/s (lidar) or episode control steps/s (rollout) and the ratio to the
 first variant; against the first: the readings identical bit for bit and
 the largest difference (lidar), and the episodes identical in every column,
@@ -42,19 +42,47 @@ from eval.pipeline import spec as config_lib
 from mjx_env import NavEnv, geometry, sensors
 import policies
 
-VARIANTS = ("default", "four_div", "rows", "rays_minor", "rays_major", "no_boxes", "no_pillars")
+VARIANTS = ("default", "rows", "rays_minor", "fractions", "barriers", "no_boxes", "no_pillars")
 
 
-def ray_boxes_four_div(origin, dirs, center, half, yaw, rays_minor=False):
-  """The box test as slab quotients, laid out as geometry.ray_boxes: each
-  slab's entry and exit divided out (four divisions per ray and box), then
-  compared."""
+def ray_boxes_fractions(origin, dirs, center, half, yaw, rays_minor=False):
+  """The box test with each slab's entry and exit kept as fractions over
+  |d|, compared by cross-multiplying, and only the returned distance divided
+  out: one float32 division per ray and box where the slab quotients take
+  four (tried; on 2 CPU cores and one H200 within 3% of them)."""
   ray, box = geometry._axes(rays_minor)
   o = box(geometry.to_local(origin, center, yaw))
-  c, s = box(jnp.cos(yaw)), box(jnp.sin(yaw))
+  c, s, half = box(jnp.cos(yaw)), box(jnp.sin(yaw)), box(half)
   dx = ray(dirs[:, 0]) * c + ray(dirs[:, 1]) * s
   dy = -ray(dirs[:, 0]) * s + ray(dirs[:, 1]) * c
-  return _slab_quotients(dx, dy, o, box(half))
+
+  def slab(d, o, half):   # (a, entry, exit, outside): entry / a and exit / a, a = |d| >= 0
+    small = jnp.abs(d) < geometry._EPS
+    inside = jnp.abs(o) <= half
+    so = jnp.where(d < 0.0, -o, o)
+    a = jnp.where(small, 0.0, jnp.abs(d))
+    return a, jnp.where(small, -1.0, -half - so), jnp.where(small, 1.0, half - so), small & ~inside
+
+  ax, lx, hx, out_x = slab(dx, o[..., 0], half[..., 0])
+  ay, ly, hy, out_y = slab(dy, o[..., 1], half[..., 1])
+  x_enters = lx * ay > ly * ax
+  ln, la = jnp.where(x_enters, lx, ly), jnp.where(x_enters, ax, ay)
+  x_exits = hx * ay < hy * ax
+  hn, ha = jnp.where(x_exits, hx, hy), jnp.where(x_exits, ax, ay)
+  hit = (hn * la >= ln * ha) & (hn >= 0.0) & ~(out_x | out_y)
+  ahead = ln >= 0.0
+  return jnp.where(hit, jnp.where(ahead, ln, hn) / jnp.where(ahead, la, ha), jnp.inf)
+
+
+def ray_boxes_barriers(origin, dirs, center, half, yaw, rays_minor=False):
+  """geometry.ray_boxes with the boxes' frames computed apart, behind an
+  optimization barrier (tried)."""
+  o, c, s = jax.lax.optimization_barrier((geometry.to_local(origin, center, yaw), jnp.cos(yaw), jnp.sin(yaw)))
+  ray, box = geometry._axes(rays_minor)
+  o, c, s, half = box(o), box(c), box(s), box(half)
+  dx = ray(dirs[:, 0]) * c + ray(dirs[:, 1]) * s
+  dy = -ray(dirs[:, 0]) * s + ray(dirs[:, 1]) * c
+  return _slab_quotients(dx, dy, o, half)
 
 
 def _slab_quotients(dx, dy, o, half):
@@ -113,12 +141,15 @@ def variant(name: str):
   global VARIANT
   if name not in VARIANTS:
     raise ValueError(f"variant {name!r}: expected one of {', '.join(VARIANTS)}")
-  kept = geometry.ray_boxes, geometry.ray_circles, sensors._cast_dense, sensors.RAYS_MINOR
+  kept = geometry.ray_boxes, geometry.ray_circles, sensors._cast_dense, sensors.RAYS_MINOR, sensors._directions
   VARIANT = name
-  if name in ("rays_minor", "rays_major"):
-    sensors.RAYS_MINOR = {"default": name == "rays_minor"}
-  elif name == "four_div":
-    geometry.ray_boxes = ray_boxes_four_div
+  if name == "rays_minor":
+    sensors.RAYS_MINOR = {"default": True}
+  elif name == "fractions":
+    geometry.ray_boxes = ray_boxes_fractions
+  elif name == "barriers":
+    geometry.ray_boxes = ray_boxes_barriers
+    sensors._directions = lambda angles, barrier=False, d=sensors._directions: d(angles, True)
   elif name == "rows":
     sensors._cast_dense = cast_dense_rows
   elif name == "no_boxes":
@@ -128,7 +159,7 @@ def variant(name: str):
   try:
     yield
   finally:
-    geometry.ray_boxes, geometry.ray_circles, sensors._cast_dense, sensors.RAYS_MINOR = kept
+    geometry.ray_boxes, geometry.ray_circles, sensors._cast_dense, sensors.RAYS_MINOR, sensors._directions = kept
 
 
 def _lidar_program(spec: config_lib.RunSpec, batch: int):
