@@ -49,7 +49,7 @@ def ray_boxes_fractions(origin, dirs, center, half, yaw, rays_minor=False):
   """The box test with each slab's entry and exit kept as fractions over
   |d|, compared by cross-multiplying, and only the returned distance divided
   out: one float32 division per ray and box where the slab quotients take
-  four (tried; on 2 CPU cores and one H200 within 3% of them)."""
+  four (tried: 0.86-0.99x of them on 2 CPU cores, 0.99x on one H200)."""
   ray, box = geometry._axes(rays_minor)
   o = box(geometry.to_local(origin, center, yaw))
   c, s, half = box(jnp.cos(yaw)), box(jnp.sin(yaw)), box(half)
