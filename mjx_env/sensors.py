@@ -58,13 +58,19 @@ def cast(world: World, origin: jax.Array, z: float, angles: jax.Array,
   to the first obstacle that reaches above z. Shape: (R,), +inf on a miss.
 
   chunk = 0 tests every ray against every obstacle slot at once (R x slots
-  intermediates); chunk = c > 0 scans over the slots c at a time keeping the
-  running minimum, so no intermediate is larger than R x c. Both are exact
-  and give the same bits (a minimum over the same values)."""
+  intermediates), except on CPU, where slot sets larger than CPU_CHUNK are
+  scanned CPU_CHUNK at a time; chunk = c > 0 scans over the slots c at a
+  time keeping the running minimum, so no intermediate is larger than R x c.
+  Both are exact and give the same bits (a minimum over the same values)."""
   if chunk > 0:
-    return _cast_scan(world, origin, z, angles, t, chunk)
-  return _cast_dense(world, origin, z, angles, box_pos_at(world, t), world.box_half, world.box_yaw,
-                     world.box_valid & (world.box_height > z))
+    return _by_platform(lambda rays_minor: _cast_scan(world, origin, z, angles, t, chunk, rays_minor))
+
+  def dense_or_scan(rays_minor: bool):
+    if rays_minor and max(world.num_boxes, world.num_pillars) > CPU_CHUNK:
+      return _cast_scan(world, origin, z, angles, t, CPU_CHUNK, rays_minor)
+    return _cast_dense(world, origin, z, angles, box_pos_at(world, t), world.box_half, world.box_yaw,
+                       world.box_valid & (world.box_height > z), rays_minor)
+  return _by_platform(dense_or_scan)
 
 
 # Where the rays are the tests' minor axis (geometry's rays_minor), by
@@ -75,26 +81,34 @@ def cast(world: World, origin: jax.Array, z: float, angles: jax.Array,
 RAYS_MINOR = {"cpu": True, "default": False}
 
 
-def _cast_dense(world: World, origin, z, angles, pos, half, yaw, live) -> jax.Array:
-  """Every ray against the boxes (pos, half, yaw, live: (K, ...)) and every
-  pillar at once: cast's expression, which cast_near shares for its bits.
-  The tests' layout is the platform's (RAYS_MINOR), chosen where the
-  program is compiled."""
-  pillars = world.pillar_valid & (world.pillar_height > z)
+# With the (obstacles x rays) layout, slot sets larger than this are scanned
+# in chunks of it when cast is given no chunk: XLA:CPU writes a dense test's
+# (obstacles x rays) array whole before its minimum, 1 MB a world on BARN
+# (365 x 720); in chunks it stays in cache. BARN's scan on 2 CPU cores:
+# 7.3e6 rays/s against 1.3e6 dense (BENCHMARKS.md, "The lidar's tests by
+# platform").
+CPU_CHUNK = 128
 
-  def dense(rays_minor: bool):
-    def f():
-      dirs = _directions(angles, barrier=rays_minor)
-      tb = geometry.ray_boxes(origin, dirs, pos, half, yaw, rays_minor)
-      tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius, rays_minor)
-      lb, lp, k = (live[:, None], pillars[:, None], 0) if rays_minor else (live, pillars, -1)
-      tb, tp = jnp.where(lb, tb, jnp.inf), jnp.where(lp, tp, jnp.inf)
-      return jnp.minimum(jnp.min(tb, k, initial=jnp.inf), jnp.min(tp, k, initial=jnp.inf))   # over k, the obstacles
-    return f
 
+def _by_platform(build):
+  """build(rays_minor) -> readings, lowered with the platform's layout
+  (RAYS_MINOR) where the program is compiled."""
   default = RAYS_MINOR.get("default", False)
-  by = {p: dense(v) for p, v in RAYS_MINOR.items() if p != "default" and v != default}
-  return jax.lax.platform_dependent(default=dense(default), **by) if by else dense(default)()
+  by = {p: (lambda v=v: build(v)) for p, v in RAYS_MINOR.items() if p != "default" and v != default}
+  return jax.lax.platform_dependent(default=lambda: build(default), **by) if by else build(default)
+
+
+def _cast_dense(world: World, origin, z, angles, pos, half, yaw, live, rays_minor: bool = False) -> jax.Array:
+  """Every ray against the boxes (pos, half, yaw, live: (K, ...)) and every
+  pillar at once: cast's expression, which cast_near shares for its bits,
+  in either layout (cast and cast_near pick the platform's: RAYS_MINOR)."""
+  pillars = world.pillar_valid & (world.pillar_height > z)
+  dirs = _directions(angles, barrier=rays_minor)
+  tb = geometry.ray_boxes(origin, dirs, pos, half, yaw, rays_minor)
+  tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius, rays_minor)
+  lb, lp, k = (live[:, None], pillars[:, None], 0) if rays_minor else (live, pillars, -1)
+  tb, tp = jnp.where(lb, tb, jnp.inf), jnp.where(lp, tp, jnp.inf)
+  return jnp.minimum(jnp.min(tb, k, initial=jnp.inf), jnp.min(tp, k, initial=jnp.inf))   # over k, the obstacles
 
 
 def _directions(angles: jax.Array, barrier: bool = False) -> jax.Array:
@@ -121,7 +135,8 @@ def cast_near(world: World, index, origin: jax.Array, z: float, angles: jax.Arra
       (box_pos_at(world, t)[ids], world.box_half[ids], world.box_yaw[ids], live))
   # (and the readings apart from their readers: the rollouts of docs/maps.md's
   # table were timed with both barriers)
-  return jax.lax.optimization_barrier(_cast_dense(world, origin, z, angles, pos, half, yaw, live))
+  return jax.lax.optimization_barrier(
+      _by_platform(lambda rays_minor: _cast_dense(world, origin, z, angles, pos, half, yaw, live, rays_minor)))
 
 
 # jax.random.normal's float32 draws lie within [-5.42, 5.23] (sqrt(2) erfinv of
@@ -148,8 +163,9 @@ def _chunks(x: jax.Array, chunk: int, fill) -> jax.Array:
   return jnp.concatenate([x, pad]).reshape((n, chunk) + x.shape[1:])
 
 
-def _cast_scan(world: World, origin, z, angles, t, chunk: int) -> jax.Array:
-  dirs = _directions(angles)
+def _cast_scan(world: World, origin, z, angles, t, chunk: int, rays_minor: bool = False) -> jax.Array:
+  dirs = _directions(angles, barrier=rays_minor)
+  lay, k = ((lambda ok: ok[:, None]), 0) if rays_minor else ((lambda ok: ok), -1)
   best = jnp.full(angles.shape, jnp.inf, jnp.float32)
   if world.num_boxes:
     live = world.box_valid & (world.box_height > z)
@@ -158,8 +174,8 @@ def _cast_scan(world: World, origin, z, angles, t, chunk: int) -> jax.Array:
 
     def box_step(b, c):
       pos, half, yaw, ok = c
-      tb = jnp.where(ok, geometry.ray_boxes(origin, dirs, pos, half, yaw), jnp.inf)
-      return jnp.minimum(b, jnp.min(tb, -1, initial=jnp.inf)), None
+      tb = jnp.where(lay(ok), geometry.ray_boxes(origin, dirs, pos, half, yaw, rays_minor), jnp.inf)
+      return jnp.minimum(b, jnp.min(tb, k, initial=jnp.inf)), None
 
     best, _ = jax.lax.scan(box_step, best, boxes)
   if world.num_pillars:
@@ -169,8 +185,8 @@ def _cast_scan(world: World, origin, z, angles, t, chunk: int) -> jax.Array:
 
     def pillar_step(b, c):
       pos, rad, ok = c
-      tp = jnp.where(ok, geometry.ray_circles(origin, dirs, pos, rad), jnp.inf)
-      return jnp.minimum(b, jnp.min(tp, -1, initial=jnp.inf)), None
+      tp = jnp.where(lay(ok), geometry.ray_circles(origin, dirs, pos, rad, rays_minor), jnp.inf)
+      return jnp.minimum(b, jnp.min(tp, k, initial=jnp.inf)), None
 
     best, _ = jax.lax.scan(pillar_step, best, pils)
   return best

@@ -13,7 +13,8 @@ cd5ca4d: (rays x obstacles) everywhere), `rays_minor` (the CPU's
 (obstacles x rays) layout on every platform), `fractions` (the box test's
 slabs compared as fractions, one division per ray and box: tried),
 `barriers` (the boxes' frames and the rays' directions behind optimization
-barriers on every layout: tried), `no_boxes` or `no_pillars` (that half of
+barriers on every layout: tried), `dense` (no chunks where the CPU scans
+large slot sets CPU_CHUNK at a time), `no_boxes` or `no_pillars` (that half of
 the test left out: what it costs, not a lidar anyone should use).
 Per variant and row: compile seconds, the median wall,
 rays/s (lidar) or episode control steps/s (rollout) and the ratio to the
@@ -40,9 +41,10 @@ from eval.output import results
 from eval.pipeline import envs, rollout
 from eval.pipeline import spec as config_lib
 from mjx_env import NavEnv, geometry, sensors
+from mjx_env.world import box_pos_at
 import policies
 
-VARIANTS = ("default", "rows", "rays_minor", "fractions", "barriers", "no_boxes", "no_pillars")
+VARIANTS = ("default", "rows", "rays_minor", "fractions", "barriers", "dense", "no_boxes", "no_pillars")
 
 
 def ray_boxes_fractions(origin, dirs, center, half, yaw, rays_minor=False):
@@ -127,6 +129,15 @@ def cast_dense_rows(world, origin, z, angles, pos, half, yaw, live):
   return jnp.minimum(jnp.min(tb, -1, initial=jnp.inf), jnp.min(tp, -1, initial=jnp.inf))
 
 
+def cast_rows(world, origin, z, angles, t=0.0, chunk=0):
+  """sensors.cast before this round's levers: cast_dense_rows, or with a
+  chunk the scan over slots in the (rays x obstacles) layout."""
+  if chunk > 0:
+    return sensors._cast_scan(world, origin, z, angles, t, chunk, False)
+  return cast_dense_rows(world, origin, z, angles, box_pos_at(world, t), world.box_half, world.box_yaw,
+                         world.box_valid & (world.box_height > z))
+
+
 def _misses(origin, dirs, center, *rest, rays_minor=False):
   if rest and isinstance(rest[-1], bool):   # the tests' rays_minor, passed by position
     rays_minor = rest[-1]
@@ -141,17 +152,20 @@ def variant(name: str):
   global VARIANT
   if name not in VARIANTS:
     raise ValueError(f"variant {name!r}: expected one of {', '.join(VARIANTS)}")
-  kept = geometry.ray_boxes, geometry.ray_circles, sensors._cast_dense, sensors.RAYS_MINOR, sensors._directions
+  kept = (geometry.ray_boxes, geometry.ray_circles, sensors.cast, sensors.RAYS_MINOR, sensors._directions,
+          sensors.CPU_CHUNK)
   VARIANT = name
   if name == "rays_minor":
     sensors.RAYS_MINOR = {"default": True}
+  elif name == "dense":
+    sensors.CPU_CHUNK = 1 << 30
   elif name == "fractions":
     geometry.ray_boxes = ray_boxes_fractions
   elif name == "barriers":
     geometry.ray_boxes = ray_boxes_barriers
     sensors._directions = lambda angles, barrier=False, d=sensors._directions: d(angles, True)
   elif name == "rows":
-    sensors._cast_dense = cast_dense_rows
+    sensors.cast = cast_rows
   elif name == "no_boxes":
     geometry.ray_boxes = _misses
   elif name == "no_pillars":
@@ -159,7 +173,8 @@ def variant(name: str):
   try:
     yield
   finally:
-    geometry.ray_boxes, geometry.ray_circles, sensors._cast_dense, sensors.RAYS_MINOR, sensors._directions = kept
+    (geometry.ray_boxes, geometry.ray_circles, sensors.cast, sensors.RAYS_MINOR, sensors._directions,
+     sensors.CPU_CHUNK) = kept
 
 
 def _lidar_program(spec: config_lib.RunSpec, batch: int):
