@@ -124,3 +124,29 @@ def test_both_layouts_read_the_same():
     assert (np.isfinite(a) == np.isfinite(b)).all()
     hit = np.isfinite(b)
     assert np.abs(a[hit].view(np.int32) - b[hit].view(np.int32)).max() <= 1
+
+
+def test_large_slot_sets_scan_in_chunks_with_the_dense_readings():
+  """On CPU, cast scans a slot set larger than sensors.CPU_CHUNK that many
+  slots at a time (a BARN world has 365 pillars): the readings are the
+  dense test's bit for bit, with box and pillar sets that end mid-chunk."""
+  rng = np.random.default_rng(7)
+  nb, npil = 150, 300
+  w = world_lib.empty(nb, npil)
+  bpos = jnp.asarray(rng.uniform(-4, 4, (nb, 2)), jnp.float32)
+  w = w.replace(box_pos=bpos, box_pos_to=bpos, box_half=jnp.asarray(rng.uniform(0.02, 0.2, (nb, 2)), jnp.float32),
+                box_yaw=jnp.asarray(rng.uniform(-3, 3, nb), jnp.float32), box_valid=jnp.asarray(rng.random(nb) < 0.9),
+                pillar_pos=jnp.asarray(rng.uniform(-4, 4, (npil, 2)), jnp.float32),
+                pillar_radius=jnp.asarray(rng.uniform(0.02, 0.1, npil), jnp.float32),
+                pillar_valid=jnp.asarray(rng.random(npil) < 0.9))
+  angles = jnp.linspace(-np.pi, np.pi, 720, endpoint=False)
+  scan = jax.jit(lambda w: sensors.cast(w, jnp.zeros(2), 0.1, angles))
+  chunked = np.asarray(scan(w))
+  assert max(nb, npil) > sensors.CPU_CHUNK and np.isfinite(chunked).mean() > 0.5
+  kept = sensors.CPU_CHUNK
+  sensors.CPU_CHUNK = 1 << 30
+  try:
+    dense = np.asarray(jax.jit(lambda w: sensors.cast(w, jnp.zeros(2), 0.1, angles))(w))
+  finally:
+    sensors.CPU_CHUNK = kept
+  assert (chunked == dense).all()
