@@ -50,12 +50,18 @@ def ray_boxes(origin: jax.Array, dirs: jax.Array, center: jax.Array,
     rays_minor), +inf on a miss. From inside a box the exit distance is
     returned (as MuJoCo's mj_ray does).
   """
+  return boxes_in_frames(dirs, to_local(origin, center, yaw), jnp.cos(yaw), jnp.sin(yaw), half, rays_minor)
+
+
+def boxes_in_frames(dirs: jax.Array, o: jax.Array, c: jax.Array, s: jax.Array,
+                    half: jax.Array, rays_minor: bool = False) -> jax.Array:
+  """ray_boxes from the boxes' frames: the ray origin in each box's frame o
+  (K, 2) and the cosine and sine of each box's yaw (K,)."""
   # Each axis's slab as its own (R, K) expression, no (R, K, 2) stack reduced
   # over its last axis: nothing but the caller's minimum over K reads an
   # intermediate back, so the whole test can fuse into that minimum.
   ray, box = _axes(rays_minor)
-  o = box(to_local(origin, center, yaw))                  # (1, K, 2) or (K, 1, 2)
-  c, s, half = box(jnp.cos(yaw)), box(jnp.sin(yaw)), box(half)
+  o, c, s, half = box(o), box(c), box(s), box(half)       # (1, K, ...) or (K, 1, ...)
   dx = ray(dirs[:, 0]) * c + ray(dirs[:, 1]) * s          # (R, K) or (K, R)
   dy = -ray(dirs[:, 0]) * s + ray(dirs[:, 1]) * c
   lo_x, hi_x = _slab(dx, o[..., 0], half[..., 0])

@@ -106,9 +106,16 @@ def _cast_dense(world: World, origin, z, angles, pos, half, yaw, live, rays_mino
   dirs = _directions(angles, barrier=rays_minor)
   tb = geometry.ray_boxes(origin, dirs, pos, half, yaw, rays_minor)
   tp = geometry.ray_circles(origin, dirs, world.pillar_pos, world.pillar_radius, rays_minor)
-  lb, lp, k = (live[:, None], pillars[:, None], 0) if rays_minor else (live, pillars, -1)
-  tb, tp = jnp.where(lb, tb, jnp.inf), jnp.where(lp, tp, jnp.inf)
-  return jnp.minimum(jnp.min(tb, k, initial=jnp.inf), jnp.min(tp, k, initial=jnp.inf))   # over k, the obstacles
+  nearest = _nearest_of(rays_minor)
+  return jnp.minimum(nearest(tb, live), nearest(tp, pillars))
+
+
+def _nearest_of(rays_minor: bool):
+  """The minimum over obstacles of a test's readings where the obstacle is
+  live (K,), in the test's layout: per ray, +inf where none is."""
+  if rays_minor:
+    return lambda t, live: jnp.min(jnp.where(live[:, None], t, jnp.inf), 0, initial=jnp.inf)
+  return lambda t, live: jnp.min(jnp.where(live, t, jnp.inf), -1, initial=jnp.inf)
 
 
 def _directions(angles: jax.Array, barrier: bool = False) -> jax.Array:
@@ -165,7 +172,7 @@ def _chunks(x: jax.Array, chunk: int, fill) -> jax.Array:
 
 def _cast_scan(world: World, origin, z, angles, t, chunk: int, rays_minor: bool = False) -> jax.Array:
   dirs = _directions(angles, barrier=rays_minor)
-  lay, k = ((lambda ok: ok[:, None]), 0) if rays_minor else ((lambda ok: ok), -1)
+  nearest = _nearest_of(rays_minor)
   best = jnp.full(angles.shape, jnp.inf, jnp.float32)
   if world.num_boxes:
     live = world.box_valid & (world.box_height > z)
@@ -174,8 +181,7 @@ def _cast_scan(world: World, origin, z, angles, t, chunk: int, rays_minor: bool 
 
     def box_step(b, c):
       pos, half, yaw, ok = c
-      tb = jnp.where(lay(ok), geometry.ray_boxes(origin, dirs, pos, half, yaw, rays_minor), jnp.inf)
-      return jnp.minimum(b, jnp.min(tb, k, initial=jnp.inf)), None
+      return jnp.minimum(b, nearest(geometry.ray_boxes(origin, dirs, pos, half, yaw, rays_minor), ok)), None
 
     best, _ = jax.lax.scan(box_step, best, boxes)
   if world.num_pillars:
@@ -185,8 +191,7 @@ def _cast_scan(world: World, origin, z, angles, t, chunk: int, rays_minor: bool 
 
     def pillar_step(b, c):
       pos, rad, ok = c
-      tp = jnp.where(lay(ok), geometry.ray_circles(origin, dirs, pos, rad, rays_minor), jnp.inf)
-      return jnp.minimum(b, jnp.min(tp, k, initial=jnp.inf)), None
+      return jnp.minimum(b, nearest(geometry.ray_circles(origin, dirs, pos, rad, rays_minor), ok)), None
 
     best, _ = jax.lax.scan(pillar_step, best, pils)
   return best

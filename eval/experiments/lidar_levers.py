@@ -8,8 +8,8 @@ timed in turns (--repeats rounds), so the ratios share the machine's drift.
       [--variants default,rows,rays_minor,fractions,barriers] [--out FILE.json]
 
 A variant is `default` (mjx_env as it is: the tests laid out per platform,
-sensors.RAYS_MINOR), `rows` (the lidar of the build before these levers,
-cd5ca4d: (rays x obstacles) everywhere), `rays_minor` (the CPU's
+sensors.RAYS_MINOR), `rows` (the (rays x obstacles) layout on every platform, no chunks: the
+lidar of the build before these levers, cd5ca4d, bit for bit), `rays_minor` (the CPU's
 (obstacles x rays) layout on every platform), `fractions` (the box test's
 slabs compared as fractions, one division per ray and box: tried),
 `barriers` (the boxes' frames and the rays' directions behind optimization
@@ -41,7 +41,6 @@ from eval.output import results
 from eval.pipeline import envs, rollout
 from eval.pipeline import spec as config_lib
 from mjx_env import NavEnv, geometry, sensors
-from mjx_env.world import box_pos_at
 import policies
 
 VARIANTS = ("default", "rows", "rays_minor", "fractions", "barriers", "dense", "no_boxes", "no_pillars")
@@ -79,63 +78,8 @@ def ray_boxes_fractions(origin, dirs, center, half, yaw, rays_minor=False):
 def ray_boxes_barriers(origin, dirs, center, half, yaw, rays_minor=False):
   """geometry.ray_boxes with the boxes' frames computed apart, behind an
   optimization barrier (tried)."""
-  o, c, s = jax.lax.optimization_barrier((geometry.to_local(origin, center, yaw), jnp.cos(yaw), jnp.sin(yaw)))
-  ray, box = geometry._axes(rays_minor)
-  o, c, s, half = box(o), box(c), box(s), box(half)
-  dx = ray(dirs[:, 0]) * c + ray(dirs[:, 1]) * s
-  dy = -ray(dirs[:, 0]) * s + ray(dirs[:, 1]) * c
-  return _slab_quotients(dx, dy, o, half)
-
-
-def _slab_quotients(dx, dy, o, half):
-  def slab(d, o, half):
-    small = jnp.abs(d) < geometry._EPS
-    inside = jnp.abs(o) <= half
-    safe = jnp.where(small, 1.0, d)
-    t1 = (-half - o) / safe
-    t2 = (half - o) / safe
-    lo = jnp.where(small, jnp.where(inside, -jnp.inf, jnp.inf), jnp.minimum(t1, t2))
-    hi = jnp.where(small, jnp.where(inside, jnp.inf, -jnp.inf), jnp.maximum(t1, t2))
-    return lo, hi
-
-  lo_x, hi_x = slab(dx, o[..., 0], half[..., 0])
-  lo_y, hi_y = slab(dy, o[..., 1], half[..., 1])
-  tmin = jnp.maximum(lo_x, lo_y)
-  tmax = jnp.minimum(hi_x, hi_y)
-  hit = (tmax >= tmin) & (tmax >= 0.0)
-  return jnp.where(hit, jnp.where(tmin >= 0.0, tmin, tmax), jnp.inf)
-
-
-def cast_dense_rows(world, origin, z, angles, pos, half, yaw, live):
-  """sensors._cast_dense before this round's levers: (R, K) tests with
-  the boxes' slab quotients, the minimum over K the minor axis, the rays'
-  directions and the boxes' frames fused into the test."""
-  dirs = jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1)
-  o = geometry.to_local(origin, pos, yaw)
-  c, s = jnp.cos(yaw), jnp.sin(yaw)
-  dx = dirs[:, None, 0] * c + dirs[:, None, 1] * s
-  dy = -dirs[:, None, 0] * s + dirs[:, None, 1] * c
-  tb = _slab_quotients(dx, dy, o, half)
-  oc = origin - world.pillar_pos
-  b = dirs[:, None, 0] * oc[None, :, 0] + dirs[:, None, 1] * oc[None, :, 1]
-  cr = dirs[:, None, 0] * oc[None, :, 1] - dirs[:, None, 1] * oc[None, :, 0]
-  disc = world.pillar_radius**2 - cr**2
-  sq = jnp.sqrt(jnp.maximum(disc, 0.0))
-  t_near, t_far = -b - sq, -b + sq
-  t = jnp.where(t_near >= 0.0, t_near, t_far)
-  tp = jnp.where((disc >= 0.0) & (t >= 0.0), t, jnp.inf)
-  tb = jnp.where(live, tb, jnp.inf)
-  tp = jnp.where(world.pillar_valid & (world.pillar_height > z), tp, jnp.inf)
-  return jnp.minimum(jnp.min(tb, -1, initial=jnp.inf), jnp.min(tp, -1, initial=jnp.inf))
-
-
-def cast_rows(world, origin, z, angles, t=0.0, chunk=0):
-  """sensors.cast before this round's levers: cast_dense_rows, or with a
-  chunk the scan over slots in the (rays x obstacles) layout."""
-  if chunk > 0:
-    return sensors._cast_scan(world, origin, z, angles, t, chunk, False)
-  return cast_dense_rows(world, origin, z, angles, box_pos_at(world, t), world.box_half, world.box_yaw,
-                         world.box_valid & (world.box_height > z))
+  frames = jax.lax.optimization_barrier((geometry.to_local(origin, center, yaw), jnp.cos(yaw), jnp.sin(yaw)))
+  return geometry.boxes_in_frames(dirs, *frames, half, rays_minor)
 
 
 def _misses(origin, dirs, center, *rest, rays_minor=False):
@@ -152,8 +96,7 @@ def variant(name: str):
   global VARIANT
   if name not in VARIANTS:
     raise ValueError(f"variant {name!r}: expected one of {', '.join(VARIANTS)}")
-  kept = (geometry.ray_boxes, geometry.ray_circles, sensors.cast, sensors.RAYS_MINOR, sensors._directions,
-          sensors.CPU_CHUNK)
+  kept = geometry.ray_boxes, geometry.ray_circles, sensors.RAYS_MINOR, sensors._directions, sensors.CPU_CHUNK
   VARIANT = name
   if name == "rays_minor":
     sensors.RAYS_MINOR = {"default": True}
@@ -164,8 +107,8 @@ def variant(name: str):
   elif name == "barriers":
     geometry.ray_boxes = ray_boxes_barriers
     sensors._directions = lambda angles, barrier=False, d=sensors._directions: d(angles, True)
-  elif name == "rows":
-    sensors.cast = cast_rows
+  elif name == "rows":   # the (rays x obstacles) layout everywhere: cd5ca4d's lidar, bit for bit
+    sensors.RAYS_MINOR = {"default": False}
   elif name == "no_boxes":
     geometry.ray_boxes = _misses
   elif name == "no_pillars":
@@ -173,8 +116,7 @@ def variant(name: str):
   try:
     yield
   finally:
-    (geometry.ray_boxes, geometry.ray_circles, sensors.cast, sensors.RAYS_MINOR, sensors._directions,
-     sensors.CPU_CHUNK) = kept
+    geometry.ray_boxes, geometry.ray_circles, sensors.RAYS_MINOR, sensors._directions, sensors.CPU_CHUNK = kept
 
 
 def _lidar_program(spec: config_lib.RunSpec, batch: int):
